@@ -1,0 +1,156 @@
+"""Robot descriptions: which URDF, which joints move, the end-effector, and realistic limits.
+
+A :class:`RobotDescription` is immutable data. It is what both the simulator (`sim.py`) and
+the kinematic model known to controllers (`kinematics.py`) are built from, so the two always
+agree on joints, limits and the end-effector point.
+
+The URDFs ship with ``pybullet_data``. Their limits are not the real arms': the iiwa URDF
+claims 300 N m and 10 rad/s on every joint. We use data-sheet limits instead:
+
+* KUKA LBR iiwa 14 R820: maximum torques 320/320/176/176/110/40/40 N m and joint speeds
+  85/85/100/75/130/135/135 deg/s (KUKA LBR iiwa specification sheet).
+* Franka Emika Panda: 87 N m (joints 1-4) and 12 N m (5-7); 2.175 rad/s (1-4) and
+  2.61 rad/s (5-7), which are also the URDF's values.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pybullet_data
+
+__all__ = ["RobotDescription", "ROBOTS", "get_robot"]
+
+
+@dataclasses.dataclass(frozen=True)
+class RiseGains:
+    """Gains of the RISE joint-space controller, eq. (27)-(28), per joint.
+
+    ``torque_scale`` multiplies the whole torque of (28) per joint: a change of torque units
+    per joint that lets one gain set serve joints whose inertias differ by three orders of
+    magnitude. It is a deviation from (28) as printed (where it is 1), named as such.
+    """
+
+    k_c: tuple[float, ...]
+    upsilon_1: float
+    upsilon_2: float
+    lambda_: tuple[float, ...]
+    torque_scale: tuple[float, ...]
+
+
+@dataclasses.dataclass(frozen=True)
+class PDGains:
+    """Gains of the PD tracking controller used for comparison: tau = kp e1 + kd de1."""
+
+    kp: tuple[float, ...]
+    kd: tuple[float, ...]
+
+
+@dataclasses.dataclass(frozen=True)
+class RobotDescription:
+    """Everything the environment needs to know about one arm.
+
+    Attributes:
+        name: the ``robot=`` keyword that selects it.
+        urdf: path of the URDF inside ``pybullet_data``.
+        arm_joints: PyBullet joint indices of the n actuated revolute joints, base to tip.
+        ee_link: URDF link name that carries the end-effector point.
+        ee_offset: end-effector point in the ``ee_link`` frame (m).
+        held_joints: other movable joints (the Panda's fingers) and the position they are held at.
+        velocity_limits: |dq| limits used by Sat (25) and the action scaling (rad/s).
+        torque_limits: |tau| limits applied to every torque command (N m).
+        home: a comfortable configuration inside the joint limits (rad).
+        rise_gains, pd_gains: default inner-loop gains, found by measurement
+            (``scripts/tune_inner_loop.py``).
+    """
+
+    name: str
+    urdf: str
+    arm_joints: tuple[int, ...]
+    ee_link: str
+    ee_offset: tuple[float, float, float]
+    held_joints: tuple[tuple[int, float], ...]
+    velocity_limits: tuple[float, ...]
+    torque_limits: tuple[float, ...]
+    home: tuple[float, ...]
+    rise_gains: RiseGains
+    pd_gains: PDGains
+
+    @property
+    def n_joints(self) -> int:
+        """Returns the number of actuated joints n."""
+        return len(self.arm_joints)
+
+    @property
+    def urdf_path(self) -> Path:
+        """Returns the absolute path of the URDF file."""
+        return Path(pybullet_data.getDataPath()) / self.urdf
+
+    def velocity_limit_array(self) -> np.ndarray:
+        """Returns the velocity limits as a float64 array of shape (n,)."""
+        return np.asarray(self.velocity_limits, dtype=np.float64)
+
+    def torque_limit_array(self) -> np.ndarray:
+        """Returns the torque limits as a float64 array of shape (n,)."""
+        return np.asarray(self.torque_limits, dtype=np.float64)
+
+
+_DEG = np.pi / 180.0
+
+KUKA_IIWA = RobotDescription(
+    name="kuka_iiwa",
+    urdf="kuka_iiwa/model.urdf",
+    arm_joints=(0, 1, 2, 3, 4, 5, 6),
+    ee_link="lbr_iiwa_link_7",
+    ee_offset=(0.0, 0.0, 0.045),
+    held_joints=(),
+    velocity_limits=tuple(float(v * _DEG) for v in (85, 85, 100, 75, 130, 135, 135)),
+    torque_limits=(320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0),
+    home=(0.0, 0.5, 0.0, -1.2, 0.0, 1.0, 0.0),
+    rise_gains=RiseGains(
+        k_c=(40.0, 40.0, 30.0, 30.0, 15.0, 3.0, 0.0),
+        upsilon_1=20.0,
+        upsilon_2=5.0,
+        lambda_=(30.0, 30.0, 20.0, 20.0, 10.0, 2.0, 0.3),
+        torque_scale=(1.0, 1.0, 1.0, 1.0, 1.0, 0.3, 0.1),
+    ),
+    pd_gains=PDGains(
+        kp=(800.0, 800.0, 500.0, 500.0, 150.0, 30.0, 5.0),
+        kd=(40.0, 40.0, 25.0, 25.0, 8.0, 1.5, 0.25),
+    ),
+)
+
+PANDA = RobotDescription(
+    name="panda",
+    urdf="franka_panda/panda.urdf",
+    arm_joints=(0, 1, 2, 3, 4, 5, 6),
+    ee_link="panda_grasptarget",
+    ee_offset=(0.0, 0.0, 0.0),
+    held_joints=((9, 0.02), (10, 0.02)),
+    velocity_limits=(2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61),
+    torque_limits=(87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0),
+    home=(0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785),
+    rise_gains=RiseGains(
+        k_c=(40.0, 40.0, 30.0, 30.0, 10.0, 5.0, 1.0),
+        upsilon_1=20.0,
+        upsilon_2=5.0,
+        lambda_=(30.0, 30.0, 20.0, 20.0, 5.0, 3.0, 1.0),
+        torque_scale=(1.0, 1.0, 1.0, 1.0, 0.3, 0.3, 0.1),
+    ),
+    pd_gains=PDGains(
+        kp=(600.0, 600.0, 400.0, 400.0, 60.0, 40.0, 10.0),
+        kd=(30.0, 30.0, 20.0, 20.0, 3.0, 2.0, 0.5),
+    ),
+)
+
+ROBOTS: dict[str, RobotDescription] = {r.name: r for r in (KUKA_IIWA, PANDA)}
+
+
+def get_robot(name: str) -> RobotDescription:
+    """Returns the description of robot ``name``; unknown names raise ValueError listing the known ones."""
+    try:
+        return ROBOTS[name]
+    except KeyError:
+        raise ValueError(f"robot must be one of {sorted(ROBOTS)}, got {name!r}") from None

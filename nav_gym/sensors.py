@@ -1,0 +1,78 @@
+"""Finite-range ray sensors (paper Section II): the only way anything learns of the obstacles.
+
+Every detection point x_i casts a fan of rays (``KinematicModel`` gives their directions) out to
+r_s,max. The reading of a ray is its normalised range: the distance to the first obstacle
+surface divided by r_s,max, and 1 when nothing lies within r_s,max.
+
+Rays are cast in a *sensing world*: a second PyBullet DIRECT client that holds copies of the
+obstacles (primitives) and not the arm. Hence (i) a ray can never report the arm itself, and
+(ii) a ray costs about 1 us instead of the 5-80 us it costs when the arm's mesh shapes are in
+the world (``facts.md``). All rays of a step go in one ``rayTestBatch`` (chunked below
+PyBullet's 16384-ray limit).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pybullet as p
+
+from nav_gym.obstacles import Obstacle, create_obstacle_body
+
+__all__ = ["RaySensors", "MAX_RAYS_PER_BATCH"]
+
+MAX_RAYS_PER_BATCH = 16000  # PyBullet's limit is 16384, and exactly 16384 silently loses one
+
+
+class RaySensors:
+    """Casts the arm's rays against the obstacles in a dedicated sensing world.
+
+    Args:
+        range_max: r_s,max (m), the length of every ray.
+        noise_std: standard deviation of Gaussian range noise (m) added to hits.
+        dropout: probability that a hit is lost (read as 1, "nothing seen").
+    """
+
+    def __init__(self, range_max: float, noise_std: float = 0.0, dropout: float = 0.0) -> None:
+        self.range_max = float(range_max)
+        self.noise_std = float(noise_std)
+        self.dropout = float(dropout)
+        self.client = p.connect(p.DIRECT)
+        self.obstacle_ids: list[int] = []
+        self._closed = False
+
+    def set_obstacles(self, obstacles: list[Obstacle]) -> None:
+        """Replaces the sensing world's obstacles by ``obstacles``."""
+        p.resetSimulation(physicsClientId=self.client)
+        self.obstacle_ids = [create_obstacle_body(ob, self.client, visual=False) for ob in obstacles]
+
+    def cast(self, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """Returns the exact normalised ranges (..., ) of rays from ``origins`` (..., 3) along unit
+        ``directions`` (..., 3): hit distance / r_s,max in [0, 1), and 1 for no hit."""
+        shape = directions.shape[:-1]
+        starts = np.broadcast_to(origins, directions.shape).reshape(-1, 3)
+        ends = starts + self.range_max * directions.reshape(-1, 3)
+        if not self.obstacle_ids:
+            return np.ones(shape)
+        fractions = np.empty(len(starts))
+        for lo in range(0, len(starts), MAX_RAYS_PER_BATCH):
+            hi = min(lo + MAX_RAYS_PER_BATCH, len(starts))
+            results = p.rayTestBatch(starts[lo:hi].tolist(), ends[lo:hi].tolist(), numThreads=1,
+                                     physicsClientId=self.client)
+            fractions[lo:hi] = [r[2] if r[0] >= 0 else 1.0 for r in results]
+        return fractions.reshape(shape)
+
+    def corrupt(self, ranges: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Returns ``ranges`` with Gaussian range noise and dropout applied to the hits, in [0, 1]."""
+        if self.noise_std == 0.0 and self.dropout == 0.0:
+            return ranges
+        hit = ranges < 1.0
+        noisy = ranges + rng.normal(0.0, self.noise_std / self.range_max, size=ranges.shape) * hit
+        if self.dropout > 0.0:
+            noisy = np.where(hit & (rng.random(ranges.shape) < self.dropout), 1.0, noisy)
+        return np.clip(noisy, 0.0, 1.0)
+
+    def close(self) -> None:
+        """Disconnects the sensing world; safe to call more than once."""
+        if not self._closed:
+            p.disconnect(physicsClientId=self.client)
+            self._closed = True
