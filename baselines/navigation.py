@@ -1,0 +1,355 @@
+"""Navigation function of Kapadia, Tatlicioglu and Dawson, Sections II-C..E and III-B.
+
+Pure numpy, float64, vectorised over detection points ``x_i`` (the rows of
+``x_points``, shape ``(nd, m)``, the end-effector last: ``x_nd = x_e``) and
+detected obstacle points ``x_o`` (the rows of ``x_obstacles``, shape ``(no, m)``).
+
+Notation follows ``shared/design/paper-notes.md``:
+
+* Eq. (5): ``rho_h(x)`` is 1 on ``[0, h]``, ``(1 + cos(pi (x - h)/(1 - h)))/2`` on
+  ``(h, 1)`` and 0 on ``[1, inf)``; it is C^1.
+* Eq. (6): ``beta_w = prod_i rho_{h_w}(||x_i - x_w|| / (r_w - r_s_min))``,
+  ``h_w = (r_w - r_s_max) / (r_w - r_s_min)``.
+* Eq. (7): ``beta_io = 1 - rho_{h_o}(||x_i - x_o|| / r_s_max)``, ``h_o = r_s_min / r_s_max``;
+  with several detected points the detection point's ``beta_i`` is the product
+  over them (paper-notes reading of (7)).
+* Eq. (9): ``beta = beta_w * prod_i beta_i``.
+* Eq. (8): ``phi = d^2 / g^(1/kappa)``, ``d = ||x_e - x*||``, ``g = d^(2 kappa) + beta``.
+* Eq. (12): ``u_e = -K_e grad phi``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+
+__all__ = [
+    "BetaTerms",
+    "FloatArray",
+    "beta_and_gradient",
+    "detection_point_obstacle_function",
+    "navigation_function",
+    "navigation_gradient",
+    "obstacle_factors",
+    "smooth_bump",
+    "smooth_bump_derivative",
+    "task_space_controller",
+    "workspace_factors",
+    "workspace_function",
+]
+
+
+# ----------------------------------------------------------------------------
+# validation helpers
+# ----------------------------------------------------------------------------
+
+
+def _check_h(h: float) -> float:
+    """Returns ``h`` as a float after checking ``0 <= h < 1`` (eq. (5) needs h < 1)."""
+    h = float(h)
+    if not 0.0 <= h < 1.0:
+        raise ValueError(f"h must satisfy 0 <= h < 1, got {h!r}")
+    return h
+
+
+def _bump_argument(x: npt.ArrayLike) -> FloatArray:
+    """Returns ``x`` as float64 after checking it lies in the domain R_+ of eq. (5)."""
+    x = np.asarray(x, dtype=np.float64)
+    if np.any(np.isnan(x)) or np.any(x < 0.0):
+        raise ValueError("x must be non-negative and not NaN (domain of rho_h is R_+)")
+    return x
+
+
+def _check_sensor_ranges(r_s_min: float, r_s_max: float) -> tuple[float, float]:
+    """Returns ``(r_s_min, r_s_max)`` after checking ``0 <= r_s_min < r_s_max``."""
+    r_s_min, r_s_max = float(r_s_min), float(r_s_max)
+    if not np.isfinite(r_s_max) or r_s_max <= 0.0:
+        raise ValueError(f"r_s_max must be positive and finite, got {r_s_max!r}")
+    if not 0.0 <= r_s_min < r_s_max:
+        raise ValueError(f"r_s_min must satisfy 0 <= r_s_min < r_s_max = {r_s_max!r}, got {r_s_min!r}")
+    return r_s_min, r_s_max
+
+
+def _check_workspace(r_w: float, r_s_min: float, r_s_max: float) -> tuple[float, float, float]:
+    """Returns ``(r_w, r_s_min, r_s_max)`` after checking ``r_w > r_s_max > r_s_min >= 0``."""
+    r_s_min, r_s_max = _check_sensor_ranges(r_s_min, r_s_max)
+    r_w = float(r_w)
+    if not np.isfinite(r_w) or r_w <= r_s_max:
+        raise ValueError(f"r_w must be finite and greater than r_s_max = {r_s_max!r}, got {r_w!r}")
+    return r_w, r_s_min, r_s_max
+
+
+def _points(x: npt.ArrayLike, name: str, m: int | None = None) -> FloatArray:
+    """Returns ``x`` as a finite float64 array of shape ``(k, m)``."""
+    x = np.asarray(x, dtype=np.float64)
+    if x.size == 0 and m is not None:
+        x = x.reshape(0, m)
+    if x.ndim != 2 or (m is not None and x.shape[1] != m):
+        want = f"(k, {m})" if m is not None else "(k, m)"
+        raise ValueError(f"{name} must have shape {want}, got {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError(f"{name} must be finite")
+    return x
+
+
+def _point(x: npt.ArrayLike, name: str, m: int) -> FloatArray:
+    """Returns ``x`` as a finite float64 vector of shape ``(m,)``."""
+    x = np.asarray(x, dtype=np.float64)
+    if x.shape != (m,):
+        raise ValueError(f"{name} must have shape ({m},), got {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError(f"{name} must be finite")
+    return x
+
+
+def _check_kappa(kappa: float) -> float:
+    """Returns ``kappa`` as a float after checking it is positive and finite (eq. (8))."""
+    kappa = float(kappa)
+    if not np.isfinite(kappa) or kappa <= 0.0:
+        raise ValueError(f"kappa must be positive and finite, got {kappa!r}")
+    return kappa
+
+
+def _distance_and_unit(diff: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Returns ``||diff||`` over the last axis and the unit vector (0 where the norm is 0)."""
+    dist = np.linalg.norm(diff, axis=-1)
+    safe = np.where(dist > 0.0, dist, 1.0)
+    return dist, diff / safe[..., None]
+
+
+# ----------------------------------------------------------------------------
+# smooth bump, eq. (5)
+# ----------------------------------------------------------------------------
+
+
+def smooth_bump(x: npt.ArrayLike, h: float) -> FloatArray:
+    """Returns rho_h(x) of eq. (5), elementwise: 1 on [0, h], (1 + cos(pi (x-h)/(1-h)))/2 on (h, 1), 0 on [1, inf)."""
+    h = _check_h(h)
+    x = _bump_argument(x)
+    s = np.clip((x - h) / (1.0 - h), 0.0, 1.0)
+    middle = 0.5 * (1.0 + np.cos(np.pi * s))
+    return np.where(x <= h, 1.0, np.where(x < 1.0, middle, 0.0))
+
+
+def smooth_bump_derivative(x: npt.ArrayLike, h: float) -> FloatArray:
+    """Returns d rho_h / dx of eq. (5): -(pi / (2 (1-h))) sin(pi (x-h)/(1-h)) on (h, 1), 0 elsewhere (paper-notes)."""
+    h = _check_h(h)
+    x = _bump_argument(x)
+    s = np.clip((x - h) / (1.0 - h), 0.0, 1.0)
+    middle = -(np.pi / (2.0 * (1.0 - h))) * np.sin(np.pi * s)
+    return np.where((x > h) & (x < 1.0), middle, 0.0)
+
+
+# ----------------------------------------------------------------------------
+# workspace boundary function, eq. (6)
+# ----------------------------------------------------------------------------
+
+
+def workspace_factors(
+    x_points: npt.ArrayLike,
+    x_w: npt.ArrayLike,
+    r_w: float,
+    r_s_min: float,
+    r_s_max: float,
+) -> tuple[FloatArray, FloatArray]:
+    """Returns (factors (nd,), gradients (nd, m)): rho_{h_w}(||x_i - x_w|| / (r_w - r_s_min)) of eq. (6) and d/dx_i.
+
+    ``h_w = (r_w - r_s_max) / (r_w - r_s_min)``: a factor is 1 while ``x_i`` is deeper
+    than ``r_w - r_s_max`` inside the sphere and 0 within ``r_s_min`` of its wall.
+    """
+    r_w, r_s_min, r_s_max = _check_workspace(r_w, r_s_min, r_s_max)
+    x_points = _points(x_points, "x_points")
+    x_w = _point(x_w, "x_w", x_points.shape[1])
+    scale = r_w - r_s_min
+    h_w = (r_w - r_s_max) / scale
+    dist, unit = _distance_and_unit(x_points - x_w)
+    factors = smooth_bump(dist / scale, h_w)
+    gradients = (smooth_bump_derivative(dist / scale, h_w) / scale)[:, None] * unit
+    return factors, gradients
+
+
+def workspace_function(
+    x_points: npt.ArrayLike,
+    x_w: npt.ArrayLike,
+    r_w: float,
+    r_s_min: float,
+    r_s_max: float,
+) -> float:
+    """Returns beta_w of eq. (6), the product of the detection points' workspace factors."""
+    factors, _ = workspace_factors(x_points, x_w, r_w, r_s_min, r_s_max)
+    return float(np.prod(factors))
+
+
+# ----------------------------------------------------------------------------
+# obstacle detection function, eq. (7)
+# ----------------------------------------------------------------------------
+
+
+def obstacle_factors(
+    x_points: npt.ArrayLike,
+    x_obstacles: npt.ArrayLike,
+    r_s_min: float,
+    r_s_max: float,
+) -> tuple[FloatArray, FloatArray]:
+    """Returns (factors (nd, no), gradients (nd, no, m)): eq. (7) beta_io = 1 - rho_{h_o}(||x_i - x_o|| / r_s_max), d/dx_i.
+
+    ``h_o = r_s_min / r_s_max``: a factor is 0 at distance <= r_s_min (contact) and
+    1 beyond r_s_max. ``no = 0`` (nothing detected) gives arrays with a zero-length axis.
+    """
+    r_s_min, r_s_max = _check_sensor_ranges(r_s_min, r_s_max)
+    x_points = _points(x_points, "x_points")
+    x_obstacles = _points(x_obstacles, "x_obstacles", x_points.shape[1])
+    h_o = r_s_min / r_s_max
+    dist, unit = _distance_and_unit(x_points[:, None, :] - x_obstacles[None, :, :])
+    factors = 1.0 - smooth_bump(dist / r_s_max, h_o)
+    gradients = (-smooth_bump_derivative(dist / r_s_max, h_o) / r_s_max)[..., None] * unit
+    return factors, gradients
+
+
+def detection_point_obstacle_function(
+    factors: npt.ArrayLike,
+    gradients: npt.ArrayLike,
+) -> tuple[FloatArray, FloatArray]:
+    """Returns (beta_i (nd,), grad_beta_i (nd, m)): beta_i = prod_o beta_io of eq. (7) and its product-rule gradient.
+
+    ``grad beta_i = sum_k (prod_{j != k} beta_ij) grad beta_ik``, with the products over
+    ``j != k`` formed from exclusive prefix and suffix products, so a factor that is
+    exactly 0 needs no division. With no obstacle points ``beta_i = 1`` and the gradient is 0.
+    """
+    factors = np.asarray(factors, dtype=np.float64)
+    gradients = np.asarray(gradients, dtype=np.float64)
+    if factors.ndim != 2 or gradients.ndim != 3 or gradients.shape[:2] != factors.shape:
+        raise ValueError(
+            f"factors must be (nd, no) and gradients (nd, no, m), got {factors.shape} and {gradients.shape}"
+        )
+    ones = np.ones((factors.shape[0], 1))
+    prefix = np.cumprod(np.concatenate([ones, factors], axis=1), axis=1)  # prefix[:, k] = prod_{j<k}
+    suffix = np.cumprod(np.concatenate([factors, ones], axis=1)[:, ::-1], axis=1)[:, ::-1]  # prod_{j>=k}
+    others = prefix[:, :-1] * suffix[:, 1:]  # prod_{j != k}
+    beta_i = prefix[:, -1]
+    grad_beta_i = np.einsum("io,ioc->ic", others, gradients)
+    return beta_i, grad_beta_i
+
+
+# ----------------------------------------------------------------------------
+# beta, eq. (9)
+# ----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class BetaTerms:
+    """The terms of eq. (9) at one configuration; the end-effector is the last detection point."""
+
+    beta: float
+    """beta = beta_w * prod_i beta_i, eq. (9)."""
+    grad_beta_ee: FloatArray
+    """d beta / d x_e (m,), other detection points held fixed."""
+    beta_w: float
+    """Workspace boundary function, eq. (6)."""
+    beta_i: FloatArray
+    """Per-detection-point obstacle function (nd,), eq. (7) multiplied over obstacle points."""
+    grad_beta_i: FloatArray
+    """d beta_i / d x_i (nd, m)."""
+
+
+def beta_and_gradient(
+    x_points: npt.ArrayLike,
+    x_obstacles: npt.ArrayLike,
+    x_w: npt.ArrayLike,
+    r_w: float,
+    r_s_min: float,
+    r_s_max: float,
+) -> BetaTerms:
+    """Returns the BetaTerms of eq. (9): beta = beta_w prod_i beta_i and d beta / d x_e, x_e = x_points[-1].
+
+    Only the end-effector's workspace factor ``w_e`` and obstacle factor ``beta_e`` depend
+    on ``x_e``, so ``grad beta = C (beta_e grad w_e + w_e grad beta_e)`` with ``C`` the
+    product of all other factors (no division, robust to zero factors).
+    """
+    x_points = _points(x_points, "x_points")
+    if x_points.shape[0] == 0:
+        raise ValueError("x_points must hold at least one detection point (the end-effector, last)")
+    w, grad_w = workspace_factors(x_points, x_w, r_w, r_s_min, r_s_max)
+    beta_i, grad_beta_i = detection_point_obstacle_function(*obstacle_factors(x_points, x_obstacles, r_s_min, r_s_max))
+    rest = np.prod(w[:-1]) * np.prod(beta_i[:-1])
+    beta = rest * w[-1] * beta_i[-1]
+    grad_beta_ee = rest * (beta_i[-1] * grad_w[-1] + w[-1] * grad_beta_i[-1])
+    return BetaTerms(
+        beta=float(beta),
+        grad_beta_ee=grad_beta_ee,
+        beta_w=float(np.prod(w)),
+        beta_i=beta_i,
+        grad_beta_i=grad_beta_i,
+    )
+
+
+# ----------------------------------------------------------------------------
+# navigation function, eq. (8), and the task-space controller, eq. (12)
+# ----------------------------------------------------------------------------
+
+
+def navigation_function(
+    x_e: npt.ArrayLike,
+    x_goal: npt.ArrayLike,
+    beta: npt.ArrayLike,
+    kappa: float,
+) -> FloatArray:
+    """Returns phi of eq. (8): d^2 / (d^(2 kappa) + beta)^(1/kappa), d = ||x_e - x*||, in [0, 1].
+
+    Broadcasts over leading axes (``x_e`` (..., m), ``beta`` (...)). At ``d = 0`` phi = 0
+    (also in the degenerate case beta = 0 there, which the assumption x* in D excludes);
+    at ``beta = 0`` and ``d > 0`` phi = 1 exactly. Rounding above 1 is clipped.
+    """
+    kappa = _check_kappa(kappa)
+    beta = np.asarray(beta, dtype=np.float64)
+    if np.any(~(beta >= 0.0)):
+        raise ValueError("beta must be non-negative and not NaN (eq. (9) lies in [0, 1])")
+    e = np.asarray(x_e, dtype=np.float64) - np.asarray(x_goal, dtype=np.float64)
+    d2 = np.sum(e * e, axis=-1)
+    g = d2**kappa + beta
+    positive = g > 0.0
+    phi = np.where(positive, d2 / np.where(positive, g, 1.0) ** (1.0 / kappa), 0.0)
+    phi = np.where((beta == 0.0) & (d2 > 0.0), 1.0, phi)
+    return np.minimum(phi, 1.0)
+
+
+def navigation_gradient(
+    x_e: npt.ArrayLike,
+    x_goal: npt.ArrayLike,
+    beta: npt.ArrayLike,
+    grad_beta: npt.ArrayLike,
+    kappa: float,
+) -> FloatArray:
+    """Returns d phi / d x_e of eq. (8) in closed form: (2 beta e - (d^2/kappa) grad beta) / g^(1 + 1/kappa).
+
+    ``e = x_e - x*``, ``d = ||e||``, ``g = d^(2 kappa) + beta`` (paper-notes). Broadcasts
+    over leading axes. Where ``g`` is 0 (d = 0 and beta = 0) or underflows, the
+    gradient is returned as 0: the numerator vanishes there too for the beta of (9),
+    whose zero factors have zero slope.
+    """
+    kappa = _check_kappa(kappa)
+    beta = np.asarray(beta, dtype=np.float64)
+    if np.any(~(beta >= 0.0)):
+        raise ValueError("beta must be non-negative and not NaN (eq. (9) lies in [0, 1])")
+    e = np.asarray(x_e, dtype=np.float64) - np.asarray(x_goal, dtype=np.float64)
+    grad_beta = np.asarray(grad_beta, dtype=np.float64)
+    d2 = np.sum(e * e, axis=-1)
+    denom = (d2**kappa + beta) ** (1.0 + 1.0 / kappa)
+    numer = 2.0 * beta[..., None] * e - (d2 / kappa)[..., None] * grad_beta
+    positive = denom > 0.0
+    return np.where(positive[..., None], numer / np.where(positive, denom, 1.0)[..., None], 0.0)
+
+
+def task_space_controller(grad_phi: npt.ArrayLike, K_e: float | npt.ArrayLike) -> FloatArray:
+    """Returns u_e = -K_e grad phi of eq. (12); K_e is a positive scalar or the (m,) diagonal of the gain matrix."""
+    grad_phi = np.asarray(grad_phi, dtype=np.float64)
+    K_e = np.asarray(K_e, dtype=np.float64)
+    if K_e.ndim > 1 or (K_e.ndim == 1 and K_e.shape != grad_phi.shape[-1:]):
+        raise ValueError(f"K_e must be a scalar or of shape {grad_phi.shape[-1:]}, got {K_e.shape}")
+    if np.any(~(K_e > 0.0)) or not np.all(np.isfinite(K_e)):
+        raise ValueError("K_e must be positive and finite (positive definite diagonal gain of eq. (12))")
+    return -K_e * grad_phi
