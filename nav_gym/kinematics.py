@@ -45,20 +45,6 @@ def _rpy_matrix(rpy: np.ndarray) -> np.ndarray:
     )
 
 
-def _axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Returns the rotation by ``angle`` about the unit vector ``axis`` (Rodrigues)."""
-    x, y, z = axis
-    c, s = np.cos(angle), np.sin(angle)
-    t = 1.0 - c
-    return np.array(
-        [
-            [t * x * x + c, t * x * y - s * z, t * x * z + s * y],
-            [t * x * y + s * z, t * y * y + c, t * y * z - s * x],
-            [t * x * z - s * y, t * y * z + s * x, t * z * z + c],
-        ]
-    )
-
-
 def fibonacci_sphere(n: int, twist: float = 0.0) -> np.ndarray:
     """Returns n near-uniform unit directions (n, 3) on the sphere, turned by ``twist`` about z."""
     k = np.arange(n, dtype=np.float64) + 0.5
@@ -119,9 +105,8 @@ class KinematicModel:
         self.rays_per_sensor = rays_per_sensor
         self.sensor_range_max = float(sensor_range_max)
         self._joints, self.joint_lower, self.joint_upper = self._parse_chain(robot)
-        # Frame index k (0-based over self._joints) whose child link carries each actuated joint.
-        self._actuated_frames = np.array(
-            [k for k, j in enumerate(self._joints) if j.actuated_index >= 0], dtype=np.intp)
+        self._reduce_chain()
+        self._actuated_frames = np.arange(self.n_joints, dtype=np.intp)
         ee_offset = np.asarray(robot.ee_offset, dtype=np.float64)
         self._sensor_frames, self._sensor_local = self._layout_sensors(ee_offset)
         # Upstream mask: joint j moves sensor i iff joint j's frame is at or before sensor i's frame.
@@ -167,26 +152,59 @@ class KinematicModel:
         return joints, np.array(lower), np.array(upper)
 
     # ----------------------------------------------------------------- forward kinematics
-    def frames(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Returns the world rotation (K, 3, 3) and origin (K, 3) of every chain link frame at q."""
-        K = len(self._joints)
-        rotations = np.empty((K, 3, 3))
-        origins = np.empty((K, 3))
-        R = np.eye(3)
-        t = np.zeros(3)
-        for k, joint in enumerate(self._joints):
+    def _reduce_chain(self) -> None:
+        """Folds fixed joints into constant transforms: frame k (k < n) is the child link of
+        actuated joint k, frame n is the end-effector link; precomputes the Rodrigues terms."""
+        pre_R, pre_t, axes = [], [], []
+        R, t = np.eye(3), np.zeros(3)
+        for joint in self._joints:
             t = t + R @ joint.origin_translation
             R = R @ joint.origin_rotation
             if joint.actuated_index >= 0:
-                R = R @ _axis_rotation(joint.axis, q[joint.actuated_index])
-            rotations[k] = R
-            origins[k] = t
+                pre_R.append(R)
+                pre_t.append(t)
+                axes.append(joint.axis)
+                R, t = np.eye(3), np.zeros(3)
+        self._pre_R = np.array(pre_R)
+        self._pre_t = np.array(pre_t)
+        self._tail_R, self._tail_t = R, t
+        self._axes = np.array(axes)
+        x, y, z = self._axes.T
+        zero = np.zeros_like(x)
+        K = np.stack([np.stack([zero, -z, y], -1), np.stack([z, zero, -x], -1), np.stack([-y, x, zero], -1)], 1)
+        self._K = K
+        self._K2 = K @ K
+        self._eye = np.eye(3)
+        n = len(pre_R)
+        self._local_T = np.zeros((n + 1, 4, 4))
+        self._local_T[:, 3, 3] = 1.0
+        self._local_T[:n, :3, 3] = self._pre_t
+        self._local_T[n, :3, :3] = self._tail_R
+        self._local_T[n, :3, 3] = self._tail_t
+        self._world_T = np.empty((n + 1, 4, 4))
+
+    def frames(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Returns the world rotation (n+1, 3, 3) and origin (n+1, 3) of the links of the
+        actuated joints (frame k moves with joint k) and, last, the end-effector link."""
+        q = np.asarray(q, dtype=np.float64)
+        s, c = np.sin(q)[:, None, None], np.cos(q)[:, None, None]
+        n = self.n_joints
+        local = self._local_T  # (n+1, 4, 4): joint k's transform from frame k-1, then the tail
+        local[:n, :3, :3] = self._pre_R @ (self._eye + s * self._K + (1.0 - c) * self._K2)
+        world = self._world_T
+        T = local[0]
+        world[0] = T
+        for k in range(1, n + 1):
+            T = T @ local[k]
+            world[k] = T
+        rotations = world[:, :3, :3].copy()
+        origins = world[:, :3, 3].copy()
         return rotations, origins
 
     def _layout_sensors(self, ee_offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Returns each sensor's frame index (nd,) and its position in that frame (nd, 3)."""
         rotations, origins = self.frames(np.zeros(self.n_joints))
-        ee_frame = len(self._joints) - 1
+        ee_frame = self.n_joints
         knots = [origins[k] for k in self._actuated_frames[1:]]
         knot_frames = list(self._actuated_frames[1:])
         knots.append(origins[ee_frame] + rotations[ee_frame] @ ee_offset)
@@ -216,22 +234,28 @@ class KinematicModel:
         q = np.asarray(q, dtype=np.float64)
         rotations, origins = self.frames(q)
         R_s = rotations[self._sensor_frames]
-        x_points = np.einsum("ijk,ik->ij", R_s, self._sensor_local) + origins[self._sensor_frames]
-        z = np.array([rotations[k] @ self._joints[k].axis for k in self._actuated_frames])
-        o = origins[self._actuated_frames]
-        columns = np.cross(z[None, :, :], x_points[:, None, :] - o[None, :, :])
-        columns *= self._upstream[:, :, None]
-        ray_directions = np.einsum("ijk,irk->irj", R_s, self._ray_local)
-        return KinematicState(x_points, columns.transpose(0, 2, 1), ray_directions)
+        x_points = (R_s @ self._sensor_local[:, :, None])[:, :, 0] + origins[self._sensor_frames]
+        n = self.n_joints
+        z = (rotations[:n] @ self._axes[:, :, None])[:, :, 0]
+        r = x_points[:, None, :] - origins[None, :n, :]  # (nd, n, 3): joint origin -> point
+        # J_i[:, k] = z_k x (x_i - o_k) for the joints upstream of point i (3); the cross product
+        # is written out because np.cross costs ~30 us at these sizes.
+        jacobians = np.empty((self.n_sensors, 3, n))
+        jacobians[:, 0, :] = z[None, :, 1] * r[:, :, 2] - z[None, :, 2] * r[:, :, 1]
+        jacobians[:, 1, :] = z[None, :, 2] * r[:, :, 0] - z[None, :, 0] * r[:, :, 2]
+        jacobians[:, 2, :] = z[None, :, 0] * r[:, :, 1] - z[None, :, 1] * r[:, :, 0]
+        jacobians *= self._upstream[:, None, :]
+        ray_directions = self._ray_local @ R_s.transpose(0, 2, 1)
+        return KinematicState(x_points, jacobians, ray_directions)
 
     def shoulder(self) -> np.ndarray:
         """Returns the origin of the second actuated joint at the zero pose (the default x_w)."""
         _, origins = self.frames(np.zeros(self.n_joints))
-        return origins[self._actuated_frames[1]].copy()
+        return origins[1].copy()
 
     def end_effector(self, q: np.ndarray) -> np.ndarray:
         """Returns the end-effector position x_e at q, shape (3,)."""
-        rotations, origins = self.frames(np.asarray(q, dtype=np.float64))
+        rotations, origins = self.frames(q)
         return origins[-1] + rotations[-1] @ self._sensor_local[-1]
 
     def hit_points(self, state: KinematicState, ranges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
