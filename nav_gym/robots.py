@@ -109,16 +109,22 @@ KUKA_IIWA = RobotDescription(
     velocity_limits=tuple(float(v * _DEG) for v in (85, 85, 100, 75, 130, 135, 135)),
     torque_limits=(320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0),
     home=(0.0, 0.5, 0.0, -1.2, 0.0, 1.0, 0.0),
+    # Measured with scripts/tune_inner_loop.py at dt = 1 ms. The velocity gain S (K_c + 1) is
+    # bounded by the light distal links and by joints 1-3-5-7 going coaxial (joints 2/4/6 near 0):
+    # worst dt * lambda_max(M^-1 S (K_c + 1)) about 1.1 over sampled configurations at 0.8 x
+    # nominal masses (unstable above 2; facts.md's probe gains reach about 3.6 there). Lambda on
+    # joints 5-7 is large for their size: it is what overcomes the randomised joint friction.
     rise_gains=RiseGains(
-        k_c=(40.0, 40.0, 30.0, 30.0, 15.0, 3.0, 0.0),
+        k_c=(24.0, 149.0, 8.0, 49.0, 2.0, 2.0, 0.0),
         upsilon_1=20.0,
         upsilon_2=5.0,
-        lambda_=(30.0, 30.0, 20.0, 20.0, 10.0, 2.0, 0.3),
-        torque_scale=(1.0, 1.0, 1.0, 1.0, 1.0, 0.3, 0.1),
+        lambda_=(19.0, 112.0, 14.0, 38.0, 12.0, 12.0, 30.0),
+        torque_scale=(1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.35),
     ),
+    # PD with RISE's proportional and derivative action: kd = S (K_c + 1), kp = kd (Upsilon_1 + Upsilon_2).
     pd_gains=PDGains(
-        kp=(800.0, 800.0, 500.0, 500.0, 150.0, 30.0, 5.0),
-        kd=(40.0, 40.0, 25.0, 25.0, 8.0, 1.5, 0.25),
+        kp=(625.0, 3750.0, 225.0, 1250.0, 75.0, 75.0, 8.75),
+        kd=(25.0, 150.0, 9.0, 50.0, 3.0, 3.0, 0.35),
     ),
 )
 
@@ -132,16 +138,21 @@ PANDA = RobotDescription(
     velocity_limits=(2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61),
     torque_limits=(87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0),
     home=(0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785),
+    # Measured with scripts/tune_inner_loop.py at dt = 1 ms. The pybullet_data Panda gives every
+    # link an inertia of 0.1 kg m^2, so its distal joints are not light (no torque scaling
+    # needed); the limit is again joints 1-3-5 going coaxial: worst dt * lambda_max(M^-1 S (K_c + 1))
+    # about 1.0 at 0.8 x nominal masses (unstable above 2).
     rise_gains=RiseGains(
-        k_c=(40.0, 40.0, 30.0, 30.0, 10.0, 5.0, 1.0),
+        k_c=(89.0, 199.0, 44.0, 79.0, 39.0, 79.0, 49.0),
         upsilon_1=20.0,
         upsilon_2=5.0,
-        lambda_=(30.0, 30.0, 20.0, 20.0, 5.0, 3.0, 1.0),
-        torque_scale=(1.0, 1.0, 1.0, 1.0, 0.3, 0.3, 0.1),
+        lambda_=(68.0, 150.0, 34.0, 60.0, 30.0, 60.0, 38.0),
+        torque_scale=(1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0),
     ),
+    # PD with RISE's proportional and derivative action: kd = S (K_c + 1), kp = kd (Upsilon_1 + Upsilon_2).
     pd_gains=PDGains(
-        kp=(600.0, 600.0, 400.0, 400.0, 60.0, 40.0, 10.0),
-        kd=(30.0, 30.0, 20.0, 20.0, 3.0, 2.0, 0.5),
+        kp=(2250.0, 5000.0, 1125.0, 2000.0, 1000.0, 2000.0, 1250.0),
+        kd=(90.0, 200.0, 45.0, 80.0, 40.0, 80.0, 50.0),
     ),
 )
 
