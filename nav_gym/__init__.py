@@ -3,9 +3,32 @@
 Importing the package registers ``NavGym/RedundantArmNav-v0``.
 """
 
-from gymnasium.envs.registration import register
+import os
+import sys
 
-from nav_gym.env import DEFAULT_MAX_EPISODE_STEPS, RedundantArmNavEnv
+
+def _import_pybullet_quietly() -> None:
+    """Imports pybullet with its C-level "pybullet build time" banner on stderr silenced, so
+    command-line errors are one line."""
+    if "pybullet" in sys.modules:
+        return
+    sys.stderr.flush()
+    saved = os.dup(2)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 2)
+        import pybullet  # noqa: F401
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
+
+
+_import_pybullet_quietly()
+
+from gymnasium.envs.registration import register  # noqa: E402
+
+from nav_gym.env import DEFAULT_MAX_EPISODE_STEPS, RedundantArmNavEnv  # noqa: E402
 
 __all__ = ["RedundantArmNavEnv", "ENV_ID"]
 __version__ = "0.1.0"
