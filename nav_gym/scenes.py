@@ -17,9 +17,10 @@ Scenarios:
   end-effector; start clearance >= 0.1 m.
 * ``cluttered``: 8-12 spheres and boxes in the same half-torus, 3-4 of them within 0.1 m of
   the straight segment from the start end-effector to the goal.
-* ``shelf``: an open-fronted shelf box facing the robot with the goal inside it, and the arm
-  starting turned 0.7-1.2 rad away, so the straight line to the goal runs into a side wall:
-  the case where navigation functions get caught.
+* ``shelf``: an open-fronted shelf box with the goal inside it, standing 0.7-1.2 rad of base
+  yaw to one side of the start with its front turned away from the start, so that the
+  straight line to the goal runs into its back or side wall: the case where navigation
+  functions get caught.
 """
 
 from __future__ import annotations
@@ -155,26 +156,30 @@ def _cluttered(ctx: _Context, rng: np.random.Generator, q_start: np.ndarray) -> 
 
 
 def _shelf(ctx: _Context, rng: np.random.Generator, q_start: np.ndarray) -> tuple[list[Obstacle], np.ndarray | None]:
-    # Placed relative to the start's base yaw: the shelf stands 0.7-1.2 rad to one side.
-    yaw = float(q_start[0] + rng.choice([-1.0, 1.0]) * rng.uniform(0.7, 1.2))
-    opening = rng.uniform(0.42, 0.52)  # distance of the open front from the base axis
+    # The shelf stands 0.7-1.2 rad of base yaw to one side of the start, its open front turned
+    # 0.5-0.9 rad away from the start side: the straight line from the start end-effector to
+    # the goal runs into its back or side wall.
+    side = rng.choice([-1.0, 1.0])
+    azimuth = float(q_start[0] + side * rng.uniform(0.7, 1.2))
+    facing = azimuth - side * rng.uniform(0.5, 0.9)  # direction from the open front into the shelf
+    distance = rng.uniform(0.40, 0.50)  # of the open front's centre from the base axis
     depth, half_w, half_h, t = 0.32, 0.20, 0.20, 0.01
     height = ctx.torus_center[2] + rng.uniform(-0.1, 0.1)
-    c, s = np.cos(yaw), np.sin(yaw)
+    front = np.array([distance * np.cos(azimuth), distance * np.sin(azimuth)])
+    c, s = np.cos(facing), np.sin(facing)
 
     def world(u: float, v: float, z: float) -> np.ndarray:
-        return np.array([c * u - s * v, s * u + c * v, z])
+        return np.array([front[0] + c * u - s * v, front[1] + s * u + c * v, z])
 
-    back = opening + depth
-    mid = opening + depth / 2
+    mid = depth / 2
     walls = [
-        box(world(back + t, 0.0, height), (t, half_w + 2 * t, half_h + 2 * t), yaw),
-        box(world(mid, 0.0, height + half_h + t), (depth / 2, half_w + 2 * t, t), yaw),
-        box(world(mid, 0.0, height - half_h - t), (depth / 2, half_w + 2 * t, t), yaw),
-        box(world(mid, half_w + t, height), (depth / 2, t, half_h), yaw),
-        box(world(mid, -half_w - t, height), (depth / 2, t, half_h), yaw),
+        box(world(depth + t, 0.0, height), (t, half_w + 2 * t, half_h + 2 * t), facing),
+        box(world(mid, 0.0, height + half_h + t), (mid, half_w + 2 * t, t), facing),
+        box(world(mid, 0.0, height - half_h - t), (mid, half_w + 2 * t, t), facing),
+        box(world(mid, half_w + t, height), (mid, t, half_h), facing),
+        box(world(mid, -half_w - t, height), (mid, t, half_h), facing),
     ]
-    goal = world(opening + rng.uniform(0.12, 0.16), rng.uniform(-0.03, 0.03), height + rng.uniform(-0.03, 0.03))
+    goal = world(rng.uniform(0.12, 0.16), rng.uniform(-0.03, 0.03), height + rng.uniform(-0.03, 0.03))
     return walls, goal
 
 
