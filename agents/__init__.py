@@ -1,0 +1,14 @@
+"""Learned policies on nav_gym: residual RL on top of the reference controller, with stable-baselines3.
+
+- :mod:`agents.residual`: :class:`ResidualActionWrapper` (a = clip(a_ref + scale * a_res, -1, 1)).
+- :mod:`agents.sb3`: hyperparameters per algorithm, model construction with a zero-initialised
+  residual, critic burn-in and the training callbacks (imports torch; not imported here).
+- :mod:`agents.loading`: :func:`load_trained_policy`, a run's files -> a ``predict`` on raw observations.
+
+``train.py`` (top level) is the training command.
+"""
+
+from agents.loading import TrainedPolicy, load_trained_policy
+from agents.residual import REFERENCE_KEY, ResidualActionWrapper, combine_actions
+
+__all__ = ["ResidualActionWrapper", "REFERENCE_KEY", "combine_actions", "load_trained_policy", "TrainedPolicy"]

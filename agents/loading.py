@@ -1,0 +1,225 @@
+"""Rebuild a trained policy from the files of a run alone.
+
+A run directory written by ``train.py`` holds::
+
+    config.json                              the whole config (algorithm, residual, scale, env kwargs, ...)
+    model.zip, vecnormalize.pkl              final model and observation statistics
+    replay_buffer.pkl                        final replay buffer (SAC/TD3)
+    best/best_model.zip, best/vecnormalize.pkl               best model by periodic evaluation
+    checkpoints/model_<N>_steps.zip, model_vecnormalize_<N>_steps.pkl, model_replay_buffer_<N>_steps.pkl
+
+:func:`load_trained_policy` takes the run directory (-> ``model.zip``) or any of the model
+``.zip`` files above and returns a :class:`TrainedPolicy`, whose ``predict`` maps the RAW env
+observation to the final env action (the same thing the residual wrapper + VecNormalize + the
+model do during training).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import pickle
+import re
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from agents.residual import REFERENCE_KEY, augment_observation, augmented_observation_space, combine_actions
+
+__all__ = ["load_trained_policy", "TrainedPolicy", "RunFiles", "run_files", "CONFIG_NAME", "MODEL_NAME",
+           "VECNORMALIZE_NAME", "REPLAY_BUFFER_NAME", "make_env_id"]
+
+CONFIG_NAME = "config.json"
+MODEL_NAME = "model.zip"
+VECNORMALIZE_NAME = "vecnormalize.pkl"
+REPLAY_BUFFER_NAME = "replay_buffer.pkl"
+
+_CHECKPOINT = re.compile(r"^(?P<prefix>.+)_(?P<steps>\d+)_steps$")
+
+
+def make_env_id() -> str:
+    """Returns the env id in the ``module:id`` form, which imports nav_gym in any process (facts.md)."""
+    import nav_gym
+
+    return f"nav_gym:{nav_gym.ENV_ID}"
+
+
+@dataclasses.dataclass(frozen=True)
+class RunFiles:
+    """The files that belong to one saved model of a run (paths; the optional ones may not exist)."""
+
+    config: str
+    model: str
+    vecnormalize: str
+    replay_buffer: str
+
+
+def _sibling(model_path: str, kind: str, default_name: str) -> str:
+    """Returns the path of the ``kind`` file saved with ``model_path`` (checkpoint naming or the default name)."""
+    folder, name = os.path.split(model_path)
+    stem = name[:-4] if name.endswith(".zip") else name
+    match = _CHECKPOINT.match(stem)
+    if match:
+        return os.path.join(folder, f"{match['prefix']}_{kind}_{match['steps']}_steps.pkl")
+    return os.path.join(folder, default_name)
+
+
+def _find_config(model_path: str) -> str | None:
+    """Returns the config.json next to the model or up to two folders above it (best/, checkpoints/)."""
+    folder = os.path.dirname(os.path.abspath(model_path))
+    for _ in range(3):
+        candidate = os.path.join(folder, CONFIG_NAME)
+        if os.path.isfile(candidate):
+            return candidate
+        folder = os.path.dirname(folder)
+    return None
+
+
+_EXPECTED = (f"expected a run directory with {CONFIG_NAME} and {MODEL_NAME} (plus {VECNORMALIZE_NAME} if it was "
+             f"trained with normalize), or a model .zip inside it (best/best_model.zip, "
+             f"checkpoints/model_<N>_steps.zip)")
+
+
+def run_files(path: str | os.PathLike) -> RunFiles:
+    """Returns the files of the model at ``path`` (a run directory or a model .zip).
+
+    Raises FileNotFoundError (one line, saying what is expected) when the model or config.json is missing.
+    """
+    path = os.fspath(path)
+    if os.path.isdir(path):
+        model = os.path.join(path, MODEL_NAME)
+    elif not path.endswith(".zip") and os.path.isfile(path + ".zip"):
+        model = path + ".zip"
+    else:
+        model = path
+    if not os.path.isfile(model):
+        raise FileNotFoundError(f"no model at {model!r}: {_EXPECTED}")
+    config = _find_config(model)
+    if config is None:
+        raise FileNotFoundError(f"no {CONFIG_NAME} next to {model!r} or in its parent folders: {_EXPECTED}")
+    return RunFiles(config=config, model=model, vecnormalize=_sibling(model, "vecnormalize", VECNORMALIZE_NAME),
+                    replay_buffer=_sibling(model, "replay_buffer", REPLAY_BUFFER_NAME))
+
+
+class TrainedPolicy:
+    """A trained SB3 agent (pure or residual) behind the SB3 ``predict`` protocol on RAW env observations.
+
+    ``predict`` computes a_ref with the reference policy (residual runs), adds it to the
+    observation, applies the saved VecNormalize statistics (without updating them), asks the
+    model for its action and returns clip(a_ref + scale * a_res, -1, 1) (residual) or the
+    model's action (pure RL), float32, with the batch shape of the input.
+
+    Attributes: ``model`` (the SB3 model), ``algorithm``, ``residual``, ``scale``, ``env_kwargs``
+    (the ``gym.make`` kwargs of the run, ``max_episode_steps`` included), ``config`` (the whole
+    saved config), ``files`` (:class:`RunFiles`), ``reference`` (or None), ``vec_normalize`` (or None).
+    """
+
+    def __init__(self, model: Any, *, algorithm: str, residual: bool, scale: float, env_kwargs: dict[str, Any],
+                 reference: Any = None, vec_normalize: Any = None, config: dict[str, Any] | None = None,
+                 files: RunFiles | None = None) -> None:
+        if residual and reference is None:
+            raise ValueError("a residual policy needs its reference policy")
+        self.model = model
+        self.algorithm = algorithm
+        self.residual = bool(residual)
+        self.scale = float(scale)
+        self.env_kwargs = dict(env_kwargs)
+        self.reference = reference
+        self.vec_normalize = vec_normalize
+        self.config = dict(config or {})
+        self.files = files
+
+    def _model_observation(self, observation: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], np.ndarray | None]:
+        """Returns (the observation the model sees, a_ref or None)."""
+        a_ref = None
+        obs = {k: np.asarray(v) for k, v in observation.items()}
+        if self.residual:
+            a_ref, _ = self.reference.predict(obs, deterministic=True)
+            a_ref = np.clip(np.asarray(a_ref, dtype=np.float32), -1.0, 1.0)  # as the wrapper does
+            obs = augment_observation(obs, a_ref)
+        if self.vec_normalize is not None:
+            obs = self.vec_normalize.normalize_obs(obs)
+        return obs, a_ref
+
+    def predict(self, observation: dict[str, np.ndarray], state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        """Returns (env action, state) for one raw Dict observation or a batch (leading axis on every key)."""
+        if not isinstance(observation, dict) or "observation" not in observation:
+            raise ValueError("observation must be the env's Dict observation (keys observation, achieved_goal, "
+                             f"desired_goal), got {type(observation).__name__}")
+        if REFERENCE_KEY in observation:
+            raise ValueError(f"pass the RAW env observation: {REFERENCE_KEY!r} is computed here")
+        obs, a_ref = self._model_observation(observation)
+        action, state = self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
+        if self.residual:
+            return combine_actions(a_ref, action, self.scale), state
+        return np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0), state
+
+    def residual_action(self, observation: dict[str, np.ndarray], deterministic: bool = True) -> np.ndarray:
+        """Returns the model's own action a_res (residual runs) or action (pure RL) for raw observations."""
+        obs, _ = self._model_observation(observation)
+        return np.asarray(self.model.predict(obs, deterministic=deterministic)[0], dtype=np.float32)
+
+    def __repr__(self) -> str:
+        kind = f"residual(scale={self.scale})" if self.residual else "pure RL"
+        return f"TrainedPolicy({self.algorithm}, {kind}, model={self.files.model if self.files else None!r})"
+
+
+def load_trained_policy(path: str | os.PathLike, device: str = "cpu") -> TrainedPolicy:
+    """Returns the policy saved at ``path`` (a run directory or a model .zip in it), rebuilt from its files.
+
+    Reads ``config.json`` (algorithm, residual, residual_scale, env_kwargs, normalize), loads
+    the SB3 model and, if the run normalised observations, the matching VecNormalize statistics;
+    builds the ReferencePolicy from an env of the saved kwargs (closed again at once). Missing
+    files raise FileNotFoundError with a one-line message saying what is expected.
+    """
+    from agents.sb3 import ALGORITHMS  # SB3/torch import kept out of module import time
+
+    files = run_files(path)
+    with open(files.config) as f:
+        config = json.load(f)
+    try:
+        algorithm = config["algorithm"]
+        residual = bool(config["residual"])
+        scale = float(config["residual_scale"])
+        env_kwargs = dict(config["env_kwargs"])
+        normalize = bool(config["normalize"])
+    except KeyError as missing:
+        raise ValueError(f"{files.config} lacks the key {missing} (not written by train.py?)") from None
+    if algorithm not in ALGORITHMS:
+        raise ValueError(f"{files.config}: algorithm must be one of {sorted(ALGORITHMS)}, got {algorithm!r}")
+    if normalize and not os.path.isfile(files.vecnormalize):
+        raise FileNotFoundError(f"no VecNormalize statistics at {files.vecnormalize!r} (the run used normalize): "
+                                f"{_EXPECTED}")
+
+    env = gym.make(make_env_id(), **env_kwargs)
+    try:
+        observation_space = env.observation_space
+        reference = None
+        if residual:
+            from baselines.reference import ReferencePolicy
+
+            reference = ReferencePolicy.from_env(env)
+            observation_space = augmented_observation_space(env.observation_space, env.action_space)
+    finally:
+        env.close()
+
+    algorithm_class = ALGORITHMS[algorithm]
+    custom_objects: dict[str, Any] = {}
+    if algorithm in ("sac", "td3"):
+        # Prediction needs no replay buffer: do not allocate the training one (nor need an env for HER).
+        custom_objects = {"buffer_size": 1, "replay_buffer_class": None, "replay_buffer_kwargs": {}}
+    model = algorithm_class.load(files.model, device=device, custom_objects=custom_objects)
+    if set(model.observation_space.spaces) != set(observation_space.spaces):
+        raise ValueError(f"{files.model} expects observation keys {sorted(model.observation_space.spaces)}, "
+                         f"but the saved config gives {sorted(observation_space.spaces)}")
+
+    vec_normalize = None
+    if normalize:
+        with open(files.vecnormalize, "rb") as f:
+            vec_normalize = pickle.load(f)
+        vec_normalize.training = False
+    return TrainedPolicy(model, algorithm=algorithm, residual=residual, scale=scale, env_kwargs=env_kwargs,
+                         reference=reference, vec_normalize=vec_normalize, config=config, files=files)

@@ -1,0 +1,167 @@
+"""Residual policy learning on top of the reference controller.
+
+The learned policy outputs a residual ``a_res`` in [-1, 1]^n; the environment receives
+
+    a = clip(a_ref + scale * a_res, -1, 1),
+
+where ``a_ref`` is the reference policy's action (``baselines.ReferencePolicy``, the paper's
+navigation-function + null-space controller) for the current observation (Silver et al. 2018,
+"Residual Policy Learning"; Johannink et al. 2019, "Residual Reinforcement Learning for Robot
+Control"). The agent sees ``a_ref`` as an extra observation key, so a residual of zero is
+enough to reproduce the reference and the critic can tell what the reference is about to do.
+
+The pure-RL variant (``residual=False`` in ``train.py``) uses the same agents on the
+unwrapped environment.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Protocol
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+__all__ = ["ResidualActionWrapper", "REFERENCE_KEY", "DEFAULT_RESIDUAL_SCALE", "combine_actions", "augment_observation",
+           "augmented_observation_space", "ActionPredictor"]
+
+REFERENCE_KEY = "reference_action"
+"""Observation key that carries a_ref (added by :class:`ResidualActionWrapper`)."""
+
+DEFAULT_RESIDUAL_SCALE = 0.5
+"""Default residual scale: the residual can move each joint's command by half its range. A choice, not tuned."""
+
+
+class ActionPredictor(Protocol):
+    """The SB3 ``predict`` protocol, which the reference and every trained policy follow."""
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]: ...
+
+
+def validate_scale(scale: float) -> float:
+    """Returns ``scale`` as a float; raises ValueError naming it unless it is finite and > 0."""
+    if isinstance(scale, bool) or not isinstance(scale, (int, float, np.floating, np.integer)) \
+            or not math.isfinite(float(scale)) or float(scale) <= 0.0:
+        raise ValueError(f"scale (the residual scale) must be a finite number > 0, got {scale!r}")
+    return float(scale)
+
+
+def combine_actions(reference_action: np.ndarray, residual_action: np.ndarray, scale: float) -> np.ndarray:
+    """Returns clip(a_ref + scale * a_res, -1, 1) as float32 (any matching leading batch axes)."""
+    a_ref = np.asarray(reference_action, dtype=np.float64)
+    a_res = np.asarray(residual_action, dtype=np.float64)
+    return np.clip(a_ref + scale * a_res, -1.0, 1.0).astype(np.float32)
+
+
+def augmented_observation_space(observation_space: spaces.Dict, action_space: spaces.Box) -> spaces.Dict:
+    """Returns the Dict space of the env's observation plus ``reference_action`` (bounds of the action)."""
+    if not isinstance(observation_space, spaces.Dict):
+        raise TypeError(f"the residual wrapper needs a Dict observation space, got {type(observation_space).__name__}")
+    if REFERENCE_KEY in observation_space.spaces:
+        raise ValueError(f"the observation already holds a {REFERENCE_KEY!r} key (wrapped twice?)")
+    reference_space = spaces.Box(action_space.low.astype(np.float32), action_space.high.astype(np.float32),
+                                 dtype=np.float32)
+    return spaces.Dict({**observation_space.spaces, REFERENCE_KEY: reference_space})
+
+
+def augment_observation(observation: dict[str, np.ndarray], reference_action: np.ndarray) -> dict[str, np.ndarray]:
+    """Returns a new dict: the observation's arrays plus ``reference_action`` (float32)."""
+    out = dict(observation)
+    out[REFERENCE_KEY] = np.asarray(reference_action, dtype=np.float32)
+    return out
+
+
+class ResidualActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Turns the env into the residual's MDP: action a_res, env action clip(a_ref + scale * a_res, -1, 1).
+
+    ## Action space
+    ``Box(-1, 1, (n,), float32)``: the residual a_res. It is not clipped before scaling (the
+    formula above is applied as written; SB3's agents keep their actions in the space anyway).
+
+    ## Observation space
+    The env's Dict (``observation``, ``achieved_goal``, ``desired_goal``, unchanged, so HER can
+    relabel goals) plus ``reference_action``: a_ref for this observation, in the action's bounds.
+    a_ref is computed from the raw observation at ``reset`` and after each ``step``.
+
+    ## Info
+    The env's, unchanged (HER's ``copy_info_dict`` deep-copies every stored info at each sample,
+    so nothing is added); ``last_applied_action`` holds the a of the latest step.
+
+    ``compute_reward`` passes through to the env (the reward does not depend on the action).
+
+    Args:
+        env: an environment with a Dict observation and a Box(-1, 1) action.
+        scale: the residual's scale (> 0); ``scale=1`` lets the residual span the whole range.
+        reference: any object with the SB3 ``predict`` protocol; default
+            ``baselines.ReferencePolicy.from_env(env)``.
+    """
+
+    def __init__(self, env: gym.Env, scale: float = DEFAULT_RESIDUAL_SCALE, reference: ActionPredictor | None = None) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self, scale=scale, reference=reference)
+        gym.Wrapper.__init__(self, env)
+        self.scale = validate_scale(scale)
+        action_space = env.action_space
+        if not isinstance(action_space, spaces.Box):
+            raise TypeError(f"the residual wrapper needs a Box action space, got {type(action_space).__name__}")
+        if not (np.all(action_space.low == -1.0) and np.all(action_space.high == 1.0)):
+            raise ValueError("the residual wrapper needs an action space of [-1, 1]^n")
+        self.observation_space = augmented_observation_space(env.observation_space, action_space)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=action_space.shape, dtype=np.float32)
+        if reference is None:
+            from baselines.reference import ReferencePolicy  # imported here, on first use
+
+            reference = ReferencePolicy.from_env(env)
+        self.reference = reference
+        self._reference_state: Any = None
+        self._reference_action: np.ndarray | None = None
+        self._applied_action: np.ndarray | None = None
+
+    @property
+    def reference_action(self) -> np.ndarray | None:
+        """Returns a_ref for the latest observation (None before the first reset)."""
+        return None if self._reference_action is None else self._reference_action.copy()
+
+    @property
+    def last_applied_action(self) -> np.ndarray | None:
+        """Returns the env action a = clip(a_ref + scale * a_res, -1, 1) of the latest step (None before one)."""
+        return None if self._applied_action is None else self._applied_action.copy()
+
+    def _reference(self, observation: dict[str, np.ndarray], episode_start: bool) -> np.ndarray:
+        """Returns the reference's action for one raw observation, checked for shape and finiteness."""
+        action, self._reference_state = self.reference.predict(
+            observation, state=self._reference_state, episode_start=np.array([episode_start]), deterministic=True)
+        action = np.asarray(action, dtype=np.float32).reshape(self.action_space.shape)
+        if not np.all(np.isfinite(action)):
+            raise RuntimeError(f"the reference policy returned a non-finite action: {action}")
+        self._reference_action = np.clip(action, -1.0, 1.0)
+        return self._reference_action
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Returns (augmented observation, info) of a new episode."""
+        observation, info = self.env.reset(seed=seed, options=options)
+        self._reference_state = None
+        self._applied_action = None
+        a_ref = self._reference(observation, episode_start=True)
+        return augment_observation(observation, a_ref), info
+
+    def step(self, action):
+        """Returns (augmented observation, reward, terminated, truncated, info) after applying a."""
+        if self._reference_action is None:
+            raise RuntimeError("call reset() before step()")
+        residual = np.asarray(action, dtype=np.float64)
+        if residual.shape != self.action_space.shape:
+            raise ValueError(f"residual action must have shape {self.action_space.shape}, got {residual.shape}")
+        if not np.all(np.isfinite(residual)):
+            raise ValueError(f"residual action must be finite (no NaN or inf), got {residual}")
+        a_ref = self._reference_action
+        applied = combine_actions(a_ref, residual, self.scale)
+        observation, reward, terminated, truncated, info = self.env.step(applied)
+        self._applied_action = applied
+        next_ref = self._reference(observation, episode_start=False)
+        return augment_observation(observation, next_ref), reward, terminated, truncated, info
+
+    def compute_reward(self, achieved_goal, desired_goal, info):
+        """Returns the env's reward for (batches of) goals: the reward does not depend on the residual."""
+        return self.env.get_wrapper_attr("compute_reward")(achieved_goal, desired_goal, info)
