@@ -63,7 +63,8 @@ class Args:
     n_envs: int = 1
     """Parallel envs: SubprocVecEnv when > 1, DummyVecEnv when 1."""
     seed: int = 0
-    """Seed of the model and of the training envs (env i gets seed + i; the eval env seed + 10000)."""
+    """Seed of the model and of the training envs (env i gets seed + i; the eval env seed + 10000); kept below
+    nav_gym.evaluation.DEFAULT_SEED - 10001 so training never meets the evaluation suite's seeds."""
     out_dir: str | None = None
     """Run directory (default runs/<algo>_<residual|pure>_<scenario>_<robot>_seed<seed>; with --resume, the resumed run's)."""
     eval_freq: int = 10_000
@@ -192,6 +193,12 @@ def _validate(args: Args) -> None:
         value = getattr(args, name)
         if value < 0:
             raise UsageError(f"--{name.replace('_', '-')} must be >= 0, got {value}")
+    from nav_gym.evaluation import DEFAULT_SEED
+
+    highest = args.seed + 10_000 + 1
+    if args.seed < 0 or highest >= DEFAULT_SEED:
+        raise UsageError(f"--seed must be in [0, {DEFAULT_SEED - 10_001}] so that training never uses the "
+                         f"evaluation seeds (>= {DEFAULT_SEED}), got {args.seed}")
     if args.residual:
         from agents.residual import validate_scale
 
