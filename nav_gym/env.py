@@ -361,6 +361,9 @@ class RedundantArmNavEnv(gym.Env):
             hit_shape = p.createVisualShape(p.GEOM_SPHERE, radius=0.008, rgbaColor=[1, 0.9, 0.1, 1], physicsClientId=c)
             self._markers = [p.createMultiBody(0, -1, hit_shape, basePosition=[0, 0, -10], physicsClientId=c)
                              for _ in range(64)]
+            floor = p.createVisualShape(p.GEOM_BOX, halfExtents=[1.2, 1.2, 0.005], rgbaColor=[0.8, 0.8, 0.78, 1],
+                                        physicsClientId=c)  # visual only: the arm cannot touch it
+            p.createMultiBody(0, -1, floor, basePosition=[0.3, 0.0, -0.006], physicsClientId=c)
         points, hit = self.kinematic_model.hit_points(self._kin_state, self._ranges)
         hits = points[hit][: len(self._markers)]
         for k, body in enumerate(self._markers):
@@ -376,7 +379,7 @@ class RedundantArmNavEnv(gym.Env):
             return None
         c = self.sim.client
         view = p.computeViewMatrixFromYawPitchRoll(cameraTargetPosition=self.workspace_center.tolist(),
-                                                   distance=2.0, yaw=50, pitch=-30, roll=0, upAxisIndex=2,
+                                                   distance=1.8, yaw=50, pitch=-35, roll=0, upAxisIndex=2,
                                                    physicsClientId=c)
         proj = p.computeProjectionMatrixFOV(fov=60, aspect=4 / 3, nearVal=0.05, farVal=10.0, physicsClientId=c)
         width, height = 320, 240
