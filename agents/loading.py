@@ -167,8 +167,12 @@ class TrainedPolicy:
         return f"TrainedPolicy({self.algorithm}, {kind}, model={self.files.model if self.files else None!r})"
 
 
-def load_trained_policy(path: str | os.PathLike, device: str = "cpu") -> TrainedPolicy:
+def load_trained_policy(path: str | os.PathLike, device: str = "cpu", torch_threads: int | None = 1) -> TrainedPolicy:
     """Returns the policy saved at ``path`` (a run directory or a model .zip in it), rebuilt from its files.
+
+    ``torch_threads`` (default 1) is applied with ``torch.set_num_threads``: one observation
+    through a small MLP runs ~25x faster on one thread than on torch's default pool here
+    (0.4 ms against 11 ms per predict measured on the 2-core machine); ``None`` leaves it.
 
     Reads ``config.json`` (algorithm, residual, residual_scale, env_kwargs, normalize), loads
     the SB3 model and, if the run normalised observations, the matching VecNormalize statistics;
@@ -176,6 +180,11 @@ def load_trained_policy(path: str | os.PathLike, device: str = "cpu") -> Trained
     files raise FileNotFoundError with a one-line message saying what is expected.
     """
     from agents.sb3 import ALGORITHMS  # SB3/torch import kept out of module import time
+
+    if torch_threads is not None:
+        import torch
+
+        torch.set_num_threads(int(torch_threads))
 
     files = run_files(path)
     with open(files.config) as f:
