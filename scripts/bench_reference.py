@@ -1,0 +1,169 @@
+"""Benchmark and gain sweep of the reference policy (baselines.reference).
+
+Usage (from the repository root)::
+
+    PYTHONPATH=. python scripts/bench_reference.py bench [--robot kuka_iiwa] [--calls 2000]
+    PYTHONPATH=. python scripts/bench_reference.py sweep --episodes 20 --gains '{"K_e": 0.35}'
+
+``bench`` prints the wall time per ``predict()`` call on single observations at the default
+settings (observations recorded along a real episode of the "sparse" scenario, so some carry
+ray hits), the part of it spent in ``KinematicModel.evaluate``, and a cProfile summary of
+where the time goes.
+
+``sweep`` rolls the policy out for ``--episodes`` episodes per (robot, scenario), seeds
+``--seed`` onwards, and prints successes, collisions, the mean steps of successful episodes,
+the smallest true clearance and the seeds that failed: the measurement behind the defaults of
+:class:`baselines.reference.ReferenceConfig`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import io
+import json
+import pstats
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import nav_gym  # noqa: E402
+from baselines import POLICIES  # noqa: E402
+
+
+def record_observations(robot: str, count: int, seed: int) -> tuple[gym.Env, list[dict]]:
+    """Returns the env and ``count`` observations along reference-policy episodes of "sparse"."""
+    env = gym.make(nav_gym.ENV_ID, scenario="sparse", robot=robot)
+    policy = POLICIES["reference"].from_env(env)
+    observations: list[dict] = []
+    obs, _ = env.reset(seed=seed)
+    while len(observations) < count:
+        observations.append(obs)
+        action, _ = policy.predict(obs)
+        obs, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            seed += 1
+            obs, _ = env.reset(seed=seed)
+    return env, observations
+
+
+def bench(args: argparse.Namespace) -> None:
+    """Prints microseconds per predict() (single observation) and a profile summary."""
+    env, observations = record_observations(args.robot, args.observations, args.seed)
+    policy = POLICIES["reference"].from_env(env, **json.loads(args.gains))
+    layout = env.unwrapped.observation_layout
+    hits = [int(np.count_nonzero(o["observation"][layout["ranges"]] < 1.0)) for o in observations]
+    model = env.unwrapped.kinematic_model
+    qs = [o["observation"][layout["q"]].astype(np.float64) for o in observations]
+
+    def per_call(fn, items) -> float:
+        for item in items[:50]:  # warm-up
+            fn(item)
+        best = np.inf
+        for _ in range(args.repeats):
+            start = time.perf_counter()
+            for k in range(args.calls):
+                fn(items[k % len(items)])
+            best = min(best, (time.perf_counter() - start) / args.calls)
+        return best * 1e6
+
+    t_predict = per_call(policy.predict, observations)
+    t_kinematics = per_call(model.evaluate, qs)
+    with_hits = [o for o, h in zip(observations, hits) if h > 0]
+    without_hits = [o for o, h in zip(observations, hits) if h == 0]
+    t_hits = per_call(policy.predict, with_hits) if with_hits else float("nan")
+    t_free = per_call(policy.predict, without_hits) if without_hits else float("nan")
+    print(f"robot={args.robot} n_sensors={model.n_sensors} rays_per_sensor={model.rays_per_sensor} "
+          f"observations={len(observations)} (ray hits per observation: mean {np.mean(hits):.1f}, "
+          f"max {max(hits)}, with hits {np.mean(np.array(hits) > 0):.0%})")
+    print(f"predict(single obs): {t_predict:.1f} us per call (best of {args.repeats} x {args.calls} calls)")
+    print(f"  on observations with ray hits: {t_hits:.1f} us, without: {t_free:.1f} us")
+    print(f"  of which KinematicModel.evaluate: {t_kinematics:.1f} us per call")
+    print(f"  controller without kinematics:   {t_predict - t_kinematics:.1f} us per call")
+
+    profiler = cProfile.Profile()
+    profiler.enable()
+    for k in range(args.calls):
+        policy.predict(observations[k % len(observations)])
+    profiler.disable()
+    stream = io.StringIO()
+    pstats.Stats(profiler, stream=stream).strip_dirs().sort_stats("tottime").print_stats(args.top)
+    print(f"\ncProfile of {args.calls} predict() calls, top {args.top} by own time:")
+    print(stream.getvalue())
+    env.close()
+
+
+def rollout_stats(policy_name: str, robot: str, scenario: str, seeds: range, gains: dict) -> dict:
+    """Returns the sweep figures of ``policy_name`` over ``seeds`` of (robot, scenario)."""
+    env = gym.make(nav_gym.ENV_ID, scenario=scenario, robot=robot)
+    policy = POLICIES[policy_name].from_env(env, **gains)
+    out = {"success": 0, "collision": [], "failed": [], "steps": [], "min_clearance": np.inf, "singular": 0}
+    for seed in seeds:
+        obs, info = env.reset(seed=seed)
+        joint_limit = False
+        for step in range(1, 100_000):
+            action, _ = policy.predict(obs)
+            out["singular"] += int(policy.singular)
+            obs, _, terminated, truncated, info = env.step(action)
+            out["min_clearance"] = min(out["min_clearance"], info["min_clearance"])
+            joint_limit |= info["joint_limit_violation"]
+            if terminated or truncated:
+                break
+        if info["is_success"]:
+            out["success"] += 1
+            out["steps"].append(step)
+        elif info["collision"]:
+            out["collision"].append(seed)
+        else:
+            out["failed"].append((seed, round(info["distance_to_goal"], 2), "joint limit" if joint_limit else ""))
+    env.close()
+    return out
+
+
+def sweep(args: argparse.Namespace) -> None:
+    """Prints one line of figures per (robot, scenario) for the given gains."""
+    gains = json.loads(args.gains)
+    seeds = range(args.seed, args.seed + args.episodes)
+    for robot in args.robots:
+        for scenario in args.scenarios:
+            start = time.perf_counter()
+            o = rollout_stats(args.policy, robot, scenario, seeds, gains)
+            steps = f"{np.mean(o['steps']):.0f}" if o["steps"] else "-"
+            print(f"{args.policy} {json.dumps(gains)} {robot}/{scenario} seeds {seeds.start}-{seeds.stop - 1}: "
+                  f"success {o['success']}/{args.episodes} collision {len(o['collision'])} "
+                  f"mean steps {steps} min clearance {o['min_clearance']:.3f} singular steps {o['singular']} "
+                  f"collided {o['collision']} failed {o['failed']} [{time.perf_counter() - start:.0f} s]",
+                  flush=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    b = sub.add_parser("bench", help="microseconds per predict() and a profile")
+    b.add_argument("--robot", default="kuka_iiwa")
+    b.add_argument("--observations", type=int, default=200, help="observations recorded to time on")
+    b.add_argument("--calls", type=int, default=2000)
+    b.add_argument("--repeats", type=int, default=3)
+    b.add_argument("--top", type=int, default=20, help="profile rows to print")
+    b.add_argument("--seed", type=int, default=1000)
+    b.add_argument("--gains", default="{}", help="JSON dict of ReferenceConfig fields")
+    b.set_defaults(func=bench)
+    s = sub.add_parser("sweep", help="success and collision counts for one gain setting")
+    s.add_argument("--policy", default="reference", choices=sorted(POLICIES))
+    s.add_argument("--gains", default="{}", help="JSON dict of ReferenceConfig fields")
+    s.add_argument("--episodes", type=int, default=20)
+    s.add_argument("--seed", type=int, default=1000)
+    s.add_argument("--robots", nargs="+", default=["kuka_iiwa", "panda"])
+    s.add_argument("--scenarios", nargs="+", default=["empty", "sparse"])
+    s.set_defaults(func=sweep)
+    args = parser.parse_args()
+    args.func(args)
+
+
+if __name__ == "__main__":
+    main()
