@@ -126,7 +126,7 @@ class RedundantArmNavEnv(gym.Env):
         self._kin_state = None
         self._markers: list[int] = []
         self._goal_marker = -1
-        self._elapsed_steps = 0
+        self._last_q_d = np.zeros(n)
 
     # ----------------------------------------------------------------- episode start
     def _draw_dynamics(self) -> DynamicsParameters:
@@ -182,7 +182,6 @@ class RedundantArmNavEnv(gym.Env):
             for _ in range(settle_blocks):
                 self._run_inner_loop(hold)
         self._q, self._dq = self.sim.joint_state()
-        self._elapsed_steps = 0
         self._sense()
         info = {
             "dynamics": self.dynamics.as_dict(),
@@ -224,6 +223,7 @@ class RedundantArmNavEnv(gym.Env):
             effort += float(tau @ tau)
             e1 = q_d[k] - q
             sq_error += float(e1 @ e1)
+        self._last_q_d = q_d[-1]
         n_steps = len(q_d) * len(w)
         return contact, saturated / n_steps, effort * self.config.physics_dt, sq_error
 
@@ -249,11 +249,10 @@ class RedundantArmNavEnv(gym.Env):
         if cfg.control_mode == "velocity":
             w = self._limit_aware(saturate(action * self.velocity_limits, self.velocity_limits))
             contact, saturation, effort, sq_error = self._run_inner_loop(w)
-            tracking_error = float(np.abs(self.trajectory.q_d - self.sim.joint_state()[0]).max())
+            tracking_error = float(np.abs(self._last_q_d - self.sim.joint_state()[0]).max())
         else:
             contact, saturation, effort, sq_error = self._run_torque(action * self.torque_limits)
             tracking_error = 0.0
-        self._elapsed_steps += 1
         q, dq = self.sim.joint_state()
         unstable = not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))
                         and np.all(np.abs(dq) <= cfg.unstable_velocity_factor * self.velocity_limits))
