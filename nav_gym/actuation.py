@@ -198,6 +198,14 @@ class TrajectoryGenerator:
         return self._outputs[3] @ self._x[:4]
 
 
+def _torque_limits(torque_limits: np.ndarray) -> np.ndarray:
+    """Returns the per-joint torque limits (n,) as float64 after checking n >= 1 and limits > 0."""
+    limits = np.asarray(torque_limits, dtype=np.float64)
+    if limits.ndim != 1 or limits.shape[0] < 1:
+        raise ValueError(f"torque_limits must have shape (n,) with n >= 1, got {limits.shape}")
+    return _per_joint("torque_limits", limits, limits.shape[0], 0.0, strict=True)
+
+
 class RiseController:
     """The RISE joint-space tracker of eqs. (26)-(28), model-free, integrated at the physics rate.
 
@@ -227,11 +235,8 @@ class RiseController:
 
     def __init__(self, gains: RiseGains, dt: float, torque_limits: np.ndarray) -> None:
         self.dt = _positive("dt", dt)
-        limits = np.asarray(torque_limits, dtype=np.float64)
-        if limits.ndim != 1 or limits.shape[0] < 1:
-            raise ValueError(f"torque_limits must have shape (n,) with n >= 1, got {limits.shape}")
-        n = limits.shape[0]
-        self.torque_limits = _per_joint("torque_limits", limits, n, 0.0, strict=True)
+        self.torque_limits = _torque_limits(torque_limits)
+        n = self.torque_limits.shape[0]
         k_c = _per_joint("gains.k_c", gains.k_c, n, 0.0, strict=False)
         lam = _per_joint("gains.lambda_", gains.lambda_, n, 0.0, strict=False)
         scale = _per_joint("gains.torque_scale", gains.torque_scale, n, 0.0, strict=True)
@@ -320,11 +325,8 @@ class PDController:
 
     def __init__(self, gains: PDGains, dt: float, torque_limits: np.ndarray) -> None:
         self.dt = _positive("dt", dt)
-        limits = np.asarray(torque_limits, dtype=np.float64)
-        if limits.ndim != 1 or limits.shape[0] < 1:
-            raise ValueError(f"torque_limits must have shape (n,) with n >= 1, got {limits.shape}")
-        n = limits.shape[0]
-        self.torque_limits = _per_joint("torque_limits", limits, n, 0.0, strict=True)
+        self.torque_limits = _torque_limits(torque_limits)
+        n = self.torque_limits.shape[0]
         self._kp = _per_joint("gains.kp", gains.kp, n, 0.0, strict=False)
         self._kd = _per_joint("gains.kd", gains.kd, n, 0.0, strict=False)
         self.gains = gains
