@@ -45,7 +45,30 @@ def _check_net_arch(value: tuple[int, ...]) -> None:
 
 
 @dataclasses.dataclass(frozen=True)
-class SACHyperparameters:
+class _OffPolicyHyperparameters:
+    """The settings SAC and TD3 share (rl-baselines3-zoo's FetchReach values; see the subclasses)."""
+
+    learning_rate: float = 1e-3
+    buffer_size: int = 300_000
+    learning_starts: int = 1000
+    batch_size: int = 256
+    tau: float = 0.005
+    gamma: float = 0.95
+    train_freq: int = 1
+    gradient_steps: int = 1
+    net_arch: tuple[int, ...] = (256, 256)
+    her: bool = True
+    her_n_sampled_goal: int = 4
+    her_goal_selection_strategy: str = "future"
+    normalize_reward: bool = False
+    """VecNormalize's reward scaling: off, so the success bonus and penalties keep their scale."""
+
+    def __post_init__(self) -> None:
+        _common_off_policy_checks(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class SACHyperparameters(_OffPolicyHyperparameters):
     """SAC (Haarnoja et al. 2018) settings.
 
     From rl-baselines3-zoo ``hyperparams/sac.yml`` ``FetchReach-v1`` (the same values as
@@ -60,32 +83,18 @@ class SACHyperparameters:
     the first ``learning_starts`` steps, so these are random residuals around the reference.
     """
 
-    learning_rate: float = 1e-3
-    buffer_size: int = 300_000
-    learning_starts: int = 1000
-    batch_size: int = 256
-    tau: float = 0.005
-    gamma: float = 0.95
-    train_freq: int = 1
-    gradient_steps: int = 1
     ent_coef: str = "auto"
-    net_arch: tuple[int, ...] = (256, 256)
-    her: bool = True
-    her_n_sampled_goal: int = 4
-    her_goal_selection_strategy: str = "future"
-    normalize_reward: bool = False
-    """VecNormalize's reward scaling: off, so the success bonus and penalties keep their scale."""
 
     algorithm: ClassVar[str] = "sac"
 
     def __post_init__(self) -> None:
-        _common_off_policy_checks(self)
+        super().__post_init__()
         if not (self.ent_coef == "auto" or self.ent_coef.startswith("auto_") or _is_float(self.ent_coef)):
             raise ValueError(f"ent_coef must be 'auto', 'auto_<init>' or a number, got {self.ent_coef!r}")
 
 
 @dataclasses.dataclass(frozen=True)
-class TD3Hyperparameters:
+class TD3Hyperparameters(_OffPolicyHyperparameters):
     """TD3 (Fujimoto et al. 2018) settings.
 
     From rl-baselines3-zoo ``hyperparams/her.yml``'s TD3 ``FetchReach`` block: learning_rate
@@ -96,29 +105,15 @@ class TD3Hyperparameters:
     on the applied action is ``scale * action_noise_std``.
     """
 
-    learning_rate: float = 1e-3
-    buffer_size: int = 300_000
-    learning_starts: int = 1000
-    batch_size: int = 256
-    tau: float = 0.005
-    gamma: float = 0.95
-    train_freq: int = 1
-    gradient_steps: int = 1
     policy_delay: int = 2
     target_policy_noise: float = 0.2
     target_noise_clip: float = 0.5
     action_noise_std: float = 0.1
-    net_arch: tuple[int, ...] = (256, 256)
-    her: bool = True
-    her_n_sampled_goal: int = 4
-    her_goal_selection_strategy: str = "future"
-    normalize_reward: bool = False
-    """VecNormalize's reward scaling: off, so the success bonus and penalties keep their scale."""
 
     algorithm: ClassVar[str] = "td3"
 
     def __post_init__(self) -> None:
-        _common_off_policy_checks(self)
+        super().__post_init__()
         _check_positive_int("policy_delay", self.policy_delay)
         for name in ("target_policy_noise", "target_noise_clip", "action_noise_std"):
             value = getattr(self, name)
