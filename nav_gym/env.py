@@ -108,6 +108,7 @@ class RedundantArmNavEnv(gym.Env):
         self._obs_low, self._obs_high = low.astype(np.float32), high.astype(np.float32)
         position = spaces.Box((self.workspace_center - reach).astype(np.float32),
                               (self.workspace_center + reach).astype(np.float32), dtype=np.float32)
+        self._position_space = position
         self.observation_space = spaces.Dict({
             "observation": spaces.Box(self._obs_low, self._obs_high, dtype=np.float32),
             "achieved_goal": position,
@@ -249,11 +250,10 @@ class RedundantArmNavEnv(gym.Env):
         if cfg.control_mode == "velocity":
             w = self._limit_aware(saturate(action * self.velocity_limits, self.velocity_limits))
             contact, saturation, effort, sq_error = self._run_inner_loop(w)
-            tracking_error = float(np.abs(self._last_q_d - self.sim.joint_state()[0]).max())
         else:
             contact, saturation, effort, sq_error = self._run_torque(action * self.torque_limits)
-            tracking_error = 0.0
         q, dq = self.sim.joint_state()
+        tracking_error = float(np.abs(self._last_q_d - q).max()) if cfg.control_mode == "velocity" else 0.0
         unstable = not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))
                         and np.all(np.abs(dq) <= cfg.unstable_velocity_factor * self.velocity_limits))
         if not unstable:
@@ -282,11 +282,11 @@ class RedundantArmNavEnv(gym.Env):
         """Returns the observation dict of the stored state (float32, clipped into the space)."""
         x_e = self._kin_state.x_ee
         goal = self.scene.goal
+        position = self._position_space
         flat = np.concatenate([self._q, self._dq, self._ranges.ravel()])
         return {
             "observation": np.clip(flat.astype(np.float32), self._obs_low, self._obs_high),
-            "achieved_goal": np.clip(x_e.astype(np.float32), self.observation_space["achieved_goal"].low,
-                                     self.observation_space["achieved_goal"].high),
+            "achieved_goal": np.clip(x_e.astype(np.float32), position.low, position.high),
             "desired_goal": goal.astype(np.float32),
         }
 
