@@ -1,0 +1,54 @@
+"""Writes tests/golden/*.csv: the reference's episodes.csv on fixed seeds, kept from before a refactor.
+
+    python scripts/make_golden.py
+
+tests/test_golden.py replays the same cases and requires the same records, so a change that is
+meant to move code without changing behaviour proves it. Regenerate only for a change that is
+meant to move results, and say so in its commit message.
+"""
+
+from __future__ import annotations
+
+import csv
+import sys
+from pathlib import Path
+
+from nav_gym.evaluation import evaluate
+from nav_gym.versions import V0_SETTINGS
+
+GOLDEN = Path(__file__).resolve().parents[1] / "tests" / "golden"
+
+# name -> (policy, scenarios, robot, episodes, env_kwargs)
+CASES = {
+    "reference-iiwa-v1": ("reference", ["sparse", "cluttered", "shelf"], "kuka_iiwa", 3, {}),
+    "reference-panda-v1": ("reference", ["sparse", "cluttered"], "panda", 2, {}),
+    "reference_as_printed-iiwa-v1": ("reference_as_printed", ["cluttered"], "kuka_iiwa", 2, {}),
+    "reference-iiwa-v0": ("reference", ["sparse"], "kuka_iiwa", 2, dict(V0_SETTINGS)),
+}
+SEED = 100000
+
+
+def run(name: str) -> list[dict]:
+    policy, scenarios, robot, episodes, env_kwargs = CASES[name]
+    records, _ = evaluate(policy, scenarios, robot, episodes=episodes, seed=SEED, workers=1,
+                          env_kwargs=env_kwargs, video=False, plots=False, progress=False)
+    return records
+
+
+def main() -> int:
+    GOLDEN.mkdir(parents=True, exist_ok=True)
+    for name in CASES:
+        records = run(name)
+        path = GOLDEN / f"{name}.csv"
+        tmp = path.with_suffix(".tmp")
+        with open(tmp, "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(records[0]))
+            writer.writeheader()
+            writer.writerows(records)
+        tmp.replace(path)
+        print(f"{path.relative_to(GOLDEN.parents[1])}: {len(records)} episodes")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
