@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 import pickle
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -20,6 +21,7 @@ from agents.observation import ObservationFlattener
 from agents.residual import REFERENCE_KEY, augment_observation, augmented_observation_space, combine_actions, goal_gate
 from agents.run_dir import (CONFIG_NAME, EXPECTED_FILES, MODEL_NAME, REPLAY_BUFFER_NAME, VECNORMALIZE_NAME, RunFiles,
                             run_files)
+from nav_gym.policies import diagnostics_of
 
 __all__ = ["load_trained_policy", "TrainedPolicy", "RunFiles", "run_files", "CONFIG_NAME", "MODEL_NAME",
            "VECNORMALIZE_NAME", "REPLAY_BUFFER_NAME", "make_env_id"]
@@ -38,7 +40,8 @@ class TrainedPolicy:
     ``predict`` computes a_ref with the reference policy (residual runs), adds it to the
     observation, applies the saved VecNormalize statistics (without updating them), asks the
     model for its action and returns clip(a_ref + scale * a_res, -1, 1) (residual) or the
-    model's action (pure RL), float32, with the batch shape of the input.
+    model's action (pure RL), float32, with the batch shape of the input; ``diagnostics()``
+    forwards the reference's (:class:`nav_gym.policies.Diagnosed`).
 
     Attributes: ``model`` (the SB3 model), ``algorithm``, ``residual``, ``scale``, ``env_kwargs``
     (the ``gym.make`` kwargs of the run, ``max_episode_steps`` included), ``env_id`` (the id it
@@ -93,6 +96,11 @@ class TrainedPolicy:
             gate = goal_gate({k: np.asarray(v) for k, v in observation.items()}, self.goal_gate_radius)
             return combine_actions(a_ref, action, self.scale * gate), state
         return np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0), state
+
+    def diagnostics(self) -> Mapping[str, Any]:
+        """Returns the reference's diagnostics for the last ``predict`` (residual runs; empty for pure RL):
+        the quantities behind a_ref (:class:`nav_gym.policies.Diagnosed`), not behind the residual."""
+        return diagnostics_of(self.reference) if self.residual else {}
 
     def residual_action(self, observation: dict[str, np.ndarray], deterministic: bool = True) -> np.ndarray:
         """Returns the model's own action a_res (residual runs) or action (pure RL) for raw observations."""

@@ -25,15 +25,18 @@ unwrapped environment.
 from __future__ import annotations
 
 import math
-from typing import Any, Protocol
+from collections.abc import Mapping
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from nav_gym.policies import Policy, diagnostics_of
+
 __all__ = ["ResidualActionWrapper", "REFERENCE_KEY", "APPLIED_ACTION_KEY", "DEFAULT_RESIDUAL_SCALE",
            "DEFAULT_GOAL_GATE_RADIUS", "combine_actions", "goal_gate", "augment_observation",
-           "augmented_observation_space", "ActionPredictor"]
+           "augmented_observation_space"]
 
 REFERENCE_KEY = "reference_action"
 """Observation key that carries a_ref (added by :class:`ResidualActionWrapper`)."""
@@ -48,13 +51,6 @@ after its actor started to learn, at 0.2 in none)."""
 
 DEFAULT_GOAL_GATE_RADIUS = 0.1
 """Distance to the goal (m) within which the residual fades out linearly (see the module)."""
-
-
-class ActionPredictor(Protocol):
-    """The SB3 ``predict`` protocol, which the reference and every trained policy follow."""
-
-    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]: ...
 
 
 def validate_scale(scale: float) -> float:
@@ -135,7 +131,7 @@ class ResidualActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         goal_gate_radius: the residual fades out linearly within this distance (m) of the goal (0: never).
     """
 
-    def __init__(self, env: gym.Env, scale: float = DEFAULT_RESIDUAL_SCALE, reference: ActionPredictor | None = None,
+    def __init__(self, env: gym.Env, scale: float = DEFAULT_RESIDUAL_SCALE, reference: Policy | None = None,
                  goal_gate_radius: float = DEFAULT_GOAL_GATE_RADIUS) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, scale=scale, reference=reference,
                                                  goal_gate_radius=goal_gate_radius)
@@ -205,6 +201,11 @@ class ResidualActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._gate = float(goal_gate(observation, self.goal_gate_radius)[0])
         next_ref = self._reference(observation, episode_start=False)
         return augment_observation(observation, next_ref), reward, terminated, truncated, info
+
+    def diagnostics(self) -> Mapping[str, Any]:
+        """Returns the reference's diagnostics for the latest observation, the one a_ref answers
+        (:class:`nav_gym.policies.Diagnosed`; empty if the reference reports none)."""
+        return diagnostics_of(self.reference)
 
     def reference_actions(self, observations: dict[str, np.ndarray]) -> np.ndarray:
         """Returns a_ref (clipped to [-1, 1], float32) for a batch of raw observations (leading axis on every key).

@@ -10,8 +10,8 @@
   in (9) and u_m = 0: the navigation function of the empty workspace (Theorem 1's case).
 
 Both keep every other term, gain and the action mapping of
-:class:`baselines.reference.ReferencePolicy`; the values exposed after ``predict`` (``phi``,
-``beta``, ``y_a``, ``u_m``, ...) are those of the ablated controller (``u_m`` is 0).
+:class:`baselines.reference.ReferencePolicy`, whose ``diagnostics()`` they inherit: it reports
+the ablated controller's phi, beta, y_a, u_e, u_m and sigma_min (``u_m`` is 0).
 """
 
 from __future__ import annotations

@@ -6,10 +6,10 @@ everything it needs with the *kinematic model* alone (joint axes, link frames, s
 
 1. ``q`` and the normalised ranges are read from ``obs["observation"]``, the goal x* from
    ``obs["desired_goal"]``;
-2. ``state = kinematic_model.evaluate(q)`` gives the detection points x_i (1), their Jacobians
-   J_i (3) and the ray directions;
+2. ``kinematic_model.points_and_jacobians(q)`` gives the detection points x_i (1), their
+   Jacobians J_i (3) and the sensors' rotations;
 3. the detected obstacle points x_o are the ray hit points ``x_i + r * r_s,max * d`` of the rays
-   that hit (reading < 1), ``kinematic_model.hit_points``;
+   that hit (reading < 1), ``kinematic_model.hit_points_of``;
 4. ``baselines.navigation`` gives beta_w (6), beta_i (7), beta (9), phi (8), grad phi and
    u_e = -K_e grad phi (12);
 5. ``baselines.null_space`` gives J_e^+ (30), P = I - J_e^+ J_e (11), y_a (14), J_s (18),
@@ -37,6 +37,11 @@ obstacle points.
 
 Remark 4 is watched: ``singular`` is set when the smallest singular value of J_e is below
 ``delta`` (and J_e^+ is damped only if ``damping > 0``, a third, optional deviation).
+
+After each ``predict`` the paper's quantities behind the action (phi, beta, y_a, u_e, u_m,
+sigma_min) are reported by ``diagnostics()``, the protocol of :class:`nav_gym.policies.Diagnosed`;
+:meth:`ReferencePolicy.controller_terms` returns every term of one evaluation
+(:class:`ControllerTerms`).
 
 The policy never reads the simulator, the true obstacles, the scene or the dynamics: it is a
 function of the observation and of the quantities stored by :meth:`ReferencePolicy.from_env`.
@@ -67,14 +72,17 @@ from baselines.null_space import (
 )
 from baselines.reference_config import ReferenceConfig
 
-__all__ = ["ReferenceConfig", "ReferencePolicy", "Evaluation"]
+__all__ = ["ReferenceConfig", "ReferencePolicy", "ControllerTerms", "DIAGNOSTIC_KEYS"]
 
 FloatArray = npt.NDArray[np.float64]
 
+DIAGNOSTIC_KEYS = ("phi", "beta", "y_a", "u_e", "u_m", "sigma_min")
+"""The keys of :meth:`ReferencePolicy.diagnostics`: phi (8), beta (9), y_a (14), u_e (12), u_m (20), sigma_min (Remark 4)."""
+
 
 @dataclasses.dataclass(slots=True)
-class Evaluation:
-    """Every intermediate quantity of one evaluation of the controller (one observation)."""
+class ControllerTerms:
+    """Every term of the controller (11) at one observation: the command and the quantities it is built from."""
 
     u: FloatArray
     """Joint-velocity command u of (11), rad/s, (n,)."""
@@ -115,10 +123,10 @@ class ReferencePolicy:
     """The paper's kinematic controller (11) as a stable-baselines3-style predictor.
 
     Build it with :meth:`from_env`. ``predict(obs)`` accepts one Dict observation or a batch
-    (a leading axis on every key) and returns ``(action, state)``. After each call the last
-    computed values are exposed as attributes ``phi``, ``beta``, ``beta_w``, ``y_a``, ``u``,
-    ``u_e``, ``u_m``, ``sigma_min``, ``singular``, ``clamped`` and ``n_obstacle_points`` (arrays with a
-    leading batch axis for a batch).
+    (a leading axis on every key) and returns ``(action, state)``; :meth:`diagnostics` then
+    reports the paper's quantities behind that action (:class:`nav_gym.policies.Diagnosed`).
+    Every argument is checked here, at construction; ``predict`` checks nothing more (the
+    environment's observation space fixes what it receives).
     """
 
     #: whether the null-space term (20) is applied (the ``no_null_space`` ablation turns it off)
@@ -181,8 +189,7 @@ class ReferencePolicy:
         self._eye_n = np.eye(self.n_joints)
         self._k_h = np.full(nd, float(self.config.k_h))  # k_hi and alpha_i of (14), one per detection point
         self._alpha = np.full(nd, float(self.config.alpha))
-        self.last: Evaluation | list[Evaluation] | None = None
-        self._expose([])
+        self._last: ControllerTerms | list[ControllerTerms] | None = None
 
     @classmethod
     def default_config(cls) -> ReferenceConfig:
@@ -211,25 +218,24 @@ class ReferencePolicy:
         )
 
     # ------------------------------------------------------------------ one observation
-    def obstacle_points(self, q: npt.ArrayLike, ranges: npt.ArrayLike, state: Any = None) -> FloatArray:
-        """Returns the detected obstacle points x_o (no, 3): hit points of the rays whose reading is < 1."""
-        if state is None:
-            state = self.kinematic_model.evaluate(np.asarray(q, dtype=np.float64))
-        points, hit = self.kinematic_model.hit_points(state, ranges)
-        return points[hit]
+    def obstacle_points(self, q: npt.ArrayLike, ranges: npt.ArrayLike) -> FloatArray:
+        """Returns the detected obstacle points x_o (no, 3) at joint angles q: the hit points
+        x_i + r r_s,max d of the rays whose normalised reading r is < 1, as ``predict`` rebuilds them."""
+        x_points, _, R_s = self.kinematic_model.points_and_jacobians(np.asarray(q, dtype=np.float64))
+        return self.kinematic_model.hit_points_of(x_points, R_s, np.asarray(ranges).reshape(-1))
 
-    def _sensed_points(self, x_points: FloatArray, R_s: FloatArray, ranges: FloatArray) -> FloatArray:
-        """Returns x_o = x_i + r r_s,max d for the rays with a reading < 1 only, (no, 3)."""
-        return self.kinematic_model.hit_points_of(x_points, R_s, ranges)
+    def controller_terms(self, q: npt.ArrayLike, ranges: npt.ArrayLike, x_goal: npt.ArrayLike) -> ControllerTerms:
+        """Returns every term of the controller at joint angles q, normalised ranges and goal x*:
+        (6)-(9) and (12) of ``baselines.navigation``, (11), (14)-(20) and (30) of ``baselines.null_space``."""
+        return self._terms(np.asarray(q, dtype=np.float64), np.asarray(ranges).reshape(-1),
+                           np.asarray(x_goal, dtype=np.float64))
 
-    def evaluate(self, q: npt.ArrayLike, ranges: npt.ArrayLike, x_goal: npt.ArrayLike) -> Evaluation:
-        """Returns every term of the controller at joint angles q, normalised ranges and goal x*."""
+    def _terms(self, q: FloatArray, ranges: np.ndarray, x_goal: FloatArray) -> ControllerTerms:
+        """:meth:`controller_terms` on arrays already of the right type and shape: the hot path, unchecked."""
         cfg = self.config
-        q = np.asarray(q, dtype=np.float64)
-        x_goal = np.asarray(x_goal, dtype=np.float64)
         x_points, jacobians, R_s = self.kinematic_model.points_and_jacobians(q)
         if self.use_obstacles:
-            x_obstacles = self._sensed_points(x_points, R_s, np.asarray(ranges).reshape(-1))
+            x_obstacles = self.kinematic_model.hit_points_of(x_points, R_s, ranges)
         else:
             x_obstacles = self._no_points
         sensed = x_obstacles.shape[0] > 0
@@ -287,7 +293,7 @@ class ReferencePolicy:
                 blocked = ~clamped & (((q <= self._lower_margin) & (u < 0.0)) | ((q >= self._upper_margin) & (u > 0.0)))
         if cfg.null_space_budget and cfg.preserve_direction and use_null_space:
             u = self._budgeted(J_pinv @ u_e, u - J_pinv @ u_e)
-        return Evaluation(u=u, u_e=u_e, u_m=u_m, phi=phi, grad_phi=grad_phi, beta=beta, y_a=y_a, J_s=J_s,
+        return ControllerTerms(u=u, u_e=u_e, u_m=u_m, phi=phi, grad_phi=grad_phi, beta=beta, y_a=y_a, J_s=J_s,
                           J_pinv=J_pinv, P=P, J_e=J_e, sigma_min=sigma_min, singular=bool(singular),
                           clamped=clamped, x_obstacles=x_obstacles, x_points=x_points)
 
@@ -337,51 +343,32 @@ class ReferencePolicy:
         and ``deterministic`` are accepted for the stable-baselines3 protocol and ignored.
         """
         flat = np.asarray(observation["observation"])
-        goal = np.asarray(observation["desired_goal"])
+        goal = np.asarray(observation["desired_goal"], dtype=np.float64)
         if flat.ndim == 1:
-            ev = self.last = self.evaluate(flat[self._q_slice], flat[self._ranges_slice], goal)
-            return self.action_from_command(ev.u), state
+            terms = self._last = self._terms(flat[self._q_slice].astype(np.float64), flat[self._ranges_slice], goal)
+            return self.action_from_command(terms.u), state
         if flat.ndim != 2 or goal.ndim != 2 or goal.shape[0] != flat.shape[0]:
             raise ValueError(f"observation must be one Dict observation or a batch, got shapes "
                              f"{flat.shape} and {goal.shape}")
-        evs = [self.evaluate(flat[b, self._q_slice], flat[b, self._ranges_slice], goal[b])
-               for b in range(flat.shape[0])]
-        self.last = evs
-        actions = np.stack([self.action_from_command(ev.u) for ev in evs]) if evs else \
+        batch = self._last = [self._terms(flat[b, self._q_slice].astype(np.float64), flat[b, self._ranges_slice],
+                                          goal[b]) for b in range(flat.shape[0])]
+        actions = np.stack([self.action_from_command(terms.u) for terms in batch]) if batch else \
             np.zeros((0, self.n_joints), dtype=np.float32)
         return actions, state
 
-    def __call__(self, observation: dict[str, np.ndarray]) -> np.ndarray:
-        """Returns the action for ``observation`` (``predict`` without the state)."""
-        return self.predict(observation)[0]
-
-    _EXPOSED = ("phi", "beta", "beta_w", "y_a", "u", "u_e", "u_m", "sigma_min", "singular", "clamped",
-                "n_obstacle_points")
-
-    @staticmethod
-    def _exposed_values(ev: Evaluation) -> tuple:
-        """Returns the values of ``_EXPOSED`` for one evaluation, in that order."""
-        return (ev.phi, ev.beta.beta, ev.beta.beta_w, ev.y_a, ev.u, ev.u_e, ev.u_m, ev.sigma_min, ev.singular,
-                ev.clamped, ev.x_obstacles.shape[0])
-
-    def _exposed(self, index: int) -> Any:
-        """Returns value ``index`` of ``_EXPOSED`` for the last call (an array over the batch for a batch)."""
-        last = self.last
+    def diagnostics(self) -> dict[str, Any]:
+        """Returns the paper's quantities behind the last ``predict``: phi (8), beta (9), y_a (14),
+        u_e (12), u_m (20) and sigma_min (Remark 4); after a batch each value has a leading batch
+        axis; empty before the first call (:class:`nav_gym.policies.Diagnosed`)."""
+        last = self._last
         if last is None:
-            return None
+            return {}
         if isinstance(last, list):
-            return np.asarray([self._exposed_values(ev)[index] for ev in last])
-        return self._exposed_values(last)[index]
-
-    def _expose(self, evs: list[Evaluation], batched: bool = True) -> None:
-        """Records the last evaluations; the exposed attributes (``phi``, ``u``, ...) read them lazily."""
-        self.last = (list(evs) if batched else evs[0]) if evs else None
+            rows = [_diagnostics(terms) for terms in last]
+            return {key: np.asarray([row[k] for row in rows]) for k, key in enumerate(DIAGNOSTIC_KEYS)}
+        return dict(zip(DIAGNOSTIC_KEYS, _diagnostics(last)))
 
 
-def _exposed_property(index: int, name: str) -> property:
-    return property(lambda self: self._exposed(index), doc=f"``{name}`` of the last predict() call.")
-
-
-for _index, _name in enumerate(ReferencePolicy._EXPOSED):
-    setattr(ReferencePolicy, _name, _exposed_property(_index, _name))
-del _index, _name
+def _diagnostics(terms: ControllerTerms) -> tuple:
+    """Returns the values of :data:`DIAGNOSTIC_KEYS` for one evaluation, in that order."""
+    return terms.phi, terms.beta.beta, terms.y_a, terms.u_e, terms.u_m, terms.sigma_min

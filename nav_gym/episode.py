@@ -35,6 +35,7 @@ import gymnasium as gym
 import numpy as np
 
 from nav_gym.config import EnvConfig
+from nav_gym.policies import Diagnosed
 
 __all__ = ["RECORD_KEYS", "run_episode"]
 
@@ -43,16 +44,6 @@ RECORD_KEYS: tuple[str, ...] = (
     "joint_limit_violation", "sim_unstable", "time_to_goal", "path_length", "min_clearance", "control_effort",
     "rms_tracking_error", "steps", "return", "final_distance", "outcome")
 """The keys of an evaluation record, in the column order of episodes.csv ("episode" is the index in the suite)."""
-
-
-def _scalar_or_nan(value: Any) -> float:
-    """Returns `value` as a float (a size-1 array is unpacked), NaN if it is None or not a number."""
-    if value is None:
-        return math.nan
-    try:
-        return float(np.asarray(value, dtype=np.float64).reshape(()))
-    except (TypeError, ValueError):
-        return math.nan
 
 
 def run_episode(env: gym.Env, policy: Any, seed: int, record_trace: bool = False, render: bool = False,
@@ -64,10 +55,11 @@ def run_episode(env: gym.Env, policy: Any, seed: int, record_trace: bool = False
     :mod:`nav_gym.reporting` with T + 1 samples at t = 0, dt, ..., T dt: ``x_ee`` and the goal
     from the observations, ``distance_to_goal`` and ``min_clearance`` from the step infos (NaN
     clearance at t = 0, where no info exists; +inf in a scene without obstacles), ``phi`` and
-    ``y_a`` read from the policy (or from its ``reference`` attribute, as a residual policy
-    holds it) after each ``predict`` (NaN at t = T; absent if the policy has none), and the obstacles of the reset info. `frames` holds ``env.render()`` after the reset
-    and after every step if `render` (the environment needs ``render_mode="rgb_array"``), else
-    is empty.
+    ``y_a`` of the policy's ``diagnostics()`` (:class:`nav_gym.policies.Diagnosed`) after each
+    ``predict`` (NaN at t = T and where a step reports none; absent if no step reports either),
+    and the obstacles of the reset info. `frames` holds ``env.render()`` after the reset and
+    after every step if `render` (the environment needs ``render_mode="rgb_array"``), else is
+    empty.
     """
     unwrapped = env.unwrapped
     cfg: EnvConfig = unwrapped.config
@@ -92,17 +84,16 @@ def run_episode(env: gym.Env, policy: Any, seed: int, record_trace: bool = False
     squared_error = 0.0
     collision = boundary = joint_limit = unstable = False
     state = None
-    inner = getattr(policy, "reference", None)  # a residual policy's reference computes phi and y_a
+    diagnostics = policy.diagnostics if record_trace and isinstance(policy, Diagnosed) else None
     terminated = truncated = False
     info: dict[str, Any] = {}
     while not (terminated or truncated):
         action, state = policy.predict(obs, state=state, episode_start=np.array([steps == 0]), deterministic=True)
-        phi, y_a = getattr(policy, "phi", None), getattr(policy, "y_a", None)
-        if phi is None and y_a is None and inner is not None:
-            phi, y_a = getattr(inner, "phi", None), getattr(inner, "y_a", None)
-        signals = signals or phi is not None or y_a is not None
-        phis.append(_scalar_or_nan(phi))
-        y_as.append(_scalar_or_nan(y_a))
+        if diagnostics is not None:
+            reported = diagnostics()
+            signals = signals or "phi" in reported or "y_a" in reported
+            phis.append(float(reported.get("phi", math.nan)))
+            y_as.append(float(reported.get("y_a", math.nan)))
         obs, reward, terminated, truncated, info = env.step(action)
         steps += 1
         total_reward += float(reward)

@@ -11,16 +11,63 @@ built on top of it (``baselines``, ``agents``): dependencies run one way, nav_gy
 * :data:`SAVED_POLICY_LOADER`: the entry point that loads a saved policy from a path (a training
   run of ``train.py``); it returns an object with ``predict`` and, optionally, ``env_id`` and
   ``env_kwargs``: the environment it was trained on, which the evaluation then uses.
+
+The protocol every policy follows is :class:`Policy` (stable-baselines3's ``predict``); a policy
+may add :class:`Diagnosed`'s ``diagnostics()``, which :func:`diagnostics_of` reads.
 """
 
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable
-from typing import Any
+from collections.abc import Callable, Mapping
+from typing import Any, Protocol, runtime_checkable
 
-__all__ = ["POLICY_ENTRY_POINTS", "SAVED_POLICY_LOADER", "register_policy", "load_entry_point",
-           "load_policy_factory", "load_saved_policy"]
+import numpy as np
+
+__all__ = ["Policy", "Diagnosed", "diagnostics_of", "POLICY_ENTRY_POINTS", "SAVED_POLICY_LOADER",
+           "register_policy", "load_entry_point", "load_policy_factory", "load_saved_policy"]
+
+
+class Policy(Protocol):
+    """The stable-baselines3 predictor protocol that every evaluated policy implements."""
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        """Returns (action, state) for one observation (or a batch: a leading axis on every key)."""
+
+
+@runtime_checkable
+class Diagnosed(Protocol):
+    """A policy that reports the quantities behind its last action: the optional half of the protocol.
+
+    ``diagnostics()`` returns a mapping from the paper's names to the values the last ``predict``
+    computed (floats for one observation; arrays with a leading batch axis after a batch), and an
+    empty mapping before the first call. It is read, never written: calling it changes nothing.
+    The reference controller (``baselines.reference.ReferencePolicy``) and its ablations report
+
+    ==========  ==================================================================
+    key         quantity
+    ==========  ==================================================================
+    phi         navigation function (8) at x_e
+    beta        obstacle function beta = beta_w prod_i beta_i (9), with beta_w (6)
+    y_a         sub-task function (14)
+    u_e         end-effector command u_e = -K_e grad phi (12), (3,)
+    u_m         null-space command (20), (n,)
+    sigma_min   smallest singular value of J_e (Remark 4)
+    ==========  ==================================================================
+
+    A wrapper forwards its inner policy's (:func:`diagnostics_of`): the residual environment
+    wrapper and a saved residual policy report their reference's, a saved pure-RL policy none.
+    :func:`nav_gym.episode.run_episode` records ``phi`` and ``y_a`` in the episode's trace.
+    """
+
+    def diagnostics(self) -> Mapping[str, Any]:
+        """Returns the quantities behind the last ``predict`` call (empty before the first)."""
+
+
+def diagnostics_of(policy: Any) -> Mapping[str, Any]:
+    """Returns ``policy.diagnostics()``, or an empty mapping if the policy does not report any (:class:`Diagnosed`)."""
+    return policy.diagnostics() if isinstance(policy, Diagnosed) else {}
 
 POLICY_ENTRY_POINTS: dict[str, str] = {
     "reference": "baselines.reference:ReferencePolicy",

@@ -13,13 +13,14 @@ import os
 import signal
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
 import nav_gym
 from nav_gym import policies
+from nav_gym.policies import Policy
 from nav_gym.config import SCENARIOS, EnvConfig
 from nav_gym.episode import RECORD_KEYS, run_episode
 from nav_gym.robots import ROBOTS
@@ -40,14 +41,6 @@ DEFAULT_SUITE: tuple[str, ...] = ("sparse",)
 
 _NOT_INHERITED = ("render_mode",)
 """gym.make keywords a saved policy's settings never pass on to the evaluation's environment."""
-
-
-class Policy(Protocol):
-    """The stable-baselines3 predictor protocol that every evaluated policy implements."""
-
-    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]:
-        """Returns (action, state) for one observation."""
 
 
 class SetupError(ValueError):

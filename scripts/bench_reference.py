@@ -152,7 +152,7 @@ def rollout_stats(policy_name: str, robot: str, scenario: str, seeds: range, gai
         joint_limit = False
         for step in range(1, 100_000):
             action, _ = policy.predict(obs)
-            out["singular"] += int(policy.singular)
+            out["singular"] += int(policy.diagnostics()["sigma_min"] < policy.config.delta)  # Remark 4
             obs, _, terminated, truncated, info = env.step(action)
             out["min_clearance"] = min(out["min_clearance"], info["min_clearance"])
             joint_limit |= info["joint_limit_violation"]

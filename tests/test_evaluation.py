@@ -22,7 +22,7 @@ SHORT = {"max_episode_steps": 10}
 
 
 class ConstantPolicy:
-    """Returns the same action every step and exposes a step counter as ``phi`` (no ``y_a``)."""
+    """Returns the same action every step and reports a step counter as ``phi`` in its diagnostics (no ``y_a``)."""
 
     def __init__(self, value: float = 0.3, n: int = 7, signals: bool = True) -> None:
         self.action = np.full(n, value, dtype=np.float32)
@@ -36,6 +36,10 @@ class ConstantPolicy:
             self.phi = float(self.calls)
         self.calls += 1
         return self.action.copy(), state
+
+    def diagnostics(self):
+        """Reports the step counter as ``phi`` (the protocol of nav_gym.policies.Diagnosed)."""
+        return {"phi": self.phi} if self.signals else {}
 
 
 def zero_policy(env):

@@ -21,7 +21,9 @@ import pytest
 
 import nav_gym
 from baselines import POLICIES, AsPrintedPolicy, NoNullSpacePolicy, NoObstaclesPolicy, ReferenceConfig, ReferencePolicy
+from baselines.reference import DIAGNOSTIC_KEYS
 from nav_gym.obstacles import sphere
+from nav_gym.policies import Diagnosed
 
 BASELINES_DIR = Path(__file__).resolve().parents[1] / "baselines"
 
@@ -35,6 +37,13 @@ def home_state(env: gym.Env):
     u = env.unwrapped
     q = np.asarray(u.robot.home, dtype=np.float64)
     return q, u.kinematic_model.evaluate(q)
+
+
+def terms_of(policy: ReferencePolicy, obs: dict):
+    """Returns the ControllerTerms behind ``policy.predict(obs)`` for one observation."""
+    layout = policy.observation_layout
+    return policy.controller_terms(obs["observation"][layout["q"]], obs["observation"][layout["ranges"]],
+                                   obs["desired_goal"])
 
 
 def obstacle_near_arm(env: gym.Env, point: int = 4, offset=(0.0, 0.18, 0.0), radius: float = 0.08):
@@ -155,17 +164,15 @@ def test_rebuilt_hit_points_equal_simulator_ray_hits(env, sensed) -> None:
 
 def test_null_space_term_does_not_move_the_end_effector(env, sensed) -> None:
     policy = ReferencePolicy.from_env(env)
-    policy.predict(sensed)
-    ev = policy.last
+    ev = terms_of(policy, sensed)
     assert np.linalg.norm(ev.u_m) > 1e-3, "the sphere must make the null-space term act"
     assert np.linalg.norm(ev.P @ ev.u_m) > 1e-4
     np.testing.assert_allclose(ev.J_e @ ev.u, ev.J_e @ ev.J_pinv @ ev.u_e, rtol=0.0, atol=1e-10)
     # and removing the null-space term changes u only within the null space of J_e
-    ablated = NoNullSpacePolicy.from_env(env)
-    ablated.predict(sensed)
-    np.testing.assert_allclose(ablated.last.u, ev.J_pinv @ ev.u_e, atol=1e-12)
-    np.testing.assert_allclose(ev.J_e @ (ev.u - ablated.last.u), 0.0, atol=1e-10)
-    assert not np.allclose(ev.u, ablated.last.u)
+    ablated = terms_of(NoNullSpacePolicy.from_env(env), sensed)
+    np.testing.assert_allclose(ablated.u, ev.J_pinv @ ev.u_e, atol=1e-12)
+    np.testing.assert_allclose(ev.J_e @ (ev.u - ablated.u), 0.0, atol=1e-10)
+    assert not np.allclose(ev.u, ablated.u)
 
 
 def test_u_m_is_zero_when_no_ray_hits(env) -> None:
@@ -173,43 +180,57 @@ def test_u_m_is_zero_when_no_ray_hits(env) -> None:
     goal = env.unwrapped.kinematic_model.end_effector(q_home) + np.array([0.0, 0.3, -0.1])
     obs, _ = env.reset(seed=0, options={"goal": goal, "q_start": q_home, "obstacles": []})
     assert np.all(obs["observation"][env.unwrapped.observation_layout["ranges"]] == 1.0)
-    policy = ReferencePolicy.from_env(env)
-    policy.predict(obs)
-    assert np.all(policy.u_m == 0.0)
-    assert policy.n_obstacle_points == 0
-    assert policy.beta == pytest.approx(policy.beta_w)
+    ev = terms_of(ReferencePolicy.from_env(env), obs)
+    assert np.all(ev.u_m == 0.0)
+    assert ev.x_obstacles.shape == (0, 3)
+    assert ev.beta.beta == pytest.approx(ev.beta.beta_w)
 
 
-def test_exposed_values_and_action(env, sensed) -> None:
+def test_diagnostics_report_the_terms_behind_the_action(env, sensed) -> None:
     policy = ReferencePolicy.from_env(env, preserve_direction=False, speed_floor=0.0)  # (12) as printed
+    assert isinstance(policy, Diagnosed) and policy.diagnostics() == {}
     action, state = policy.predict(sensed, state="opaque")
     assert state == "opaque"
     assert action.dtype == np.float32 and action.shape == (env.unwrapped.kinematic_model.n_joints,)
-    assert np.all(np.abs(action) <= 1.0)
-    np.testing.assert_allclose(action, np.clip(policy.u / env.unwrapped.velocity_limits, -1, 1), atol=1e-6)
-    assert 0.0 <= policy.phi <= 1.0 and 0.0 <= policy.beta <= policy.beta_w <= 1.0
-    assert policy.y_a > 0.0 and policy.sigma_min > 0.0
-    assert policy.singular == (policy.sigma_min < policy.config.delta)
-    np.testing.assert_allclose(policy.u_e, -policy.config.K_e * policy.last.grad_phi)
+    ev = terms_of(policy, sensed)
+    np.testing.assert_allclose(action, np.clip(ev.u / env.unwrapped.velocity_limits, -1, 1), atol=1e-6)
+    report = policy.diagnostics()
+    assert tuple(report) == DIAGNOSTIC_KEYS == ("phi", "beta", "y_a", "u_e", "u_m", "sigma_min")
+    assert report["phi"] == ev.phi and report["beta"] == ev.beta.beta and report["y_a"] == ev.y_a
+    np.testing.assert_array_equal(report["u_e"], ev.u_e)
+    np.testing.assert_array_equal(report["u_m"], ev.u_m)
+    assert report["sigma_min"] == ev.sigma_min
+    assert 0.0 <= report["phi"] <= 1.0 and 0.0 <= report["beta"] <= ev.beta.beta_w <= 1.0
+    assert report["y_a"] > 0.0 and report["sigma_min"] > 0.0 and np.linalg.norm(report["u_m"]) > 0.0
+    assert ev.singular == (ev.sigma_min < policy.config.delta)
+    np.testing.assert_allclose(report["u_e"], -policy.config.K_e * ev.grad_phi)
+    np.testing.assert_array_equal(policy.predict(sensed)[0], action)
+
+
+def test_ablations_report_their_own_terms(env, sensed) -> None:
+    for cls in (NoNullSpacePolicy, NoObstaclesPolicy):
+        ablated = cls.from_env(env)
+        ablated.predict(sensed)
+        assert np.all(ablated.diagnostics()["u_m"] == 0.0), cls.__name__
+    blind = NoObstaclesPolicy.from_env(env)
+    blind.predict(sensed)
+    assert blind.diagnostics()["beta"] == pytest.approx(terms_of(blind, sensed).beta.beta_w)
 
 
 def test_singular_flag_follows_delta(env, sensed) -> None:
     layout = env.unwrapped.observation_layout
-    sigma = ReferencePolicy.from_env(env).evaluate(
+    sigma = ReferencePolicy.from_env(env).controller_terms(
         sensed["observation"][layout["q"]], sensed["observation"][layout["ranges"]], sensed["desired_goal"]).sigma_min
-    flagged = ReferencePolicy.from_env(env, delta=2.0 * sigma)
-    flagged.predict(sensed)
-    assert flagged.singular
-    damped = ReferencePolicy.from_env(env, delta=2.0 * sigma, damping=0.1)
-    damped.predict(sensed)
-    J = damped.last.J_e
-    np.testing.assert_allclose(damped.last.J_pinv, J.T @ np.linalg.inv(J @ J.T + 0.01 * np.eye(3)), atol=1e-10)
+    assert terms_of(ReferencePolicy.from_env(env, delta=2.0 * sigma), sensed).singular
+    damped = terms_of(ReferencePolicy.from_env(env, delta=2.0 * sigma, damping=0.1), sensed)
+    J = damped.J_e
+    np.testing.assert_allclose(damped.J_pinv, J.T @ np.linalg.inv(J @ J.T + 0.01 * np.eye(3)), atol=1e-10)
 
 
 def test_preserve_direction_scales_uniformly(env, sensed) -> None:
     policy = ReferencePolicy.from_env(env, preserve_direction=True, K_e=50.0)
     action, _ = policy.predict(sensed)
-    ratio = policy.u / env.unwrapped.velocity_limits
+    ratio = terms_of(policy, sensed).u / env.unwrapped.velocity_limits
     assert np.max(np.abs(ratio)) > 1.0
     np.testing.assert_allclose(action, ratio / np.max(np.abs(ratio)), atol=1e-6)
 
@@ -217,16 +238,14 @@ def test_preserve_direction_scales_uniformly(env, sensed) -> None:
 def test_joint_limit_clamping_stops_blocked_joints(env, sensed) -> None:
     layout = env.unwrapped.observation_layout
     model = env.unwrapped.kinematic_model
-    free = ReferencePolicy.from_env(env, joint_limit_margin=0.0)
-    free.predict(sensed)
+    free = terms_of(ReferencePolicy.from_env(env, joint_limit_margin=0.0), sensed)
     # Put the joint with the largest command just inside the margin of the limit it heads for.
     j = int(np.argmax(np.abs(free.u)))
     edge = model.joint_upper[j] if free.u[j] > 0 else model.joint_lower[j]
     obs = copy.deepcopy(sensed)
     obs["observation"][layout["q"].start + j] = np.float32(edge - np.sign(free.u[j]) * 0.01)
     clamping = ReferencePolicy.from_env(env, joint_limit_margin=0.05)
-    clamping.predict(obs)
-    ev = clamping.last
+    ev = terms_of(clamping, obs)
     assert ev.clamped[j] and ev.u[j] == 0.0
     J_c = np.where(ev.clamped, 0.0, ev.J_e)
     np.testing.assert_allclose(ev.J_e @ ev.u, J_c @ np.linalg.pinv(J_c) @ ev.u_e, atol=1e-10)
@@ -234,9 +253,9 @@ def test_joint_limit_clamping_stops_blocked_joints(env, sensed) -> None:
     # away from every limit nothing is clamped and the command is the paper's
     q = sensed["observation"][layout["q"]].astype(np.float64)
     assert np.all((q > model.joint_lower + 0.05) & (q < model.joint_upper - 0.05))
-    clamping.predict(sensed)
-    assert not clamping.clamped.any()
-    np.testing.assert_array_equal(clamping.u, free.u)
+    unclamped = terms_of(clamping, sensed)
+    assert not unclamped.clamped.any()
+    np.testing.assert_array_equal(unclamped.u, free.u)
 
 
 def test_single_and_batched_predictions_agree(env, sensed) -> None:
@@ -248,15 +267,16 @@ def test_single_and_batched_predictions_agree(env, sensed) -> None:
     singles = []
     for obs in observations:
         action, _ = policy.predict(obs)
-        singles.append((action, policy.phi, policy.y_a, policy.u_m.copy(), policy.sigma_min))
+        singles.append((action, policy.diagnostics()))
     batch = {key: np.stack([obs[key] for obs in observations]) for key in sensed}
     actions, _ = policy.predict(batch)
     assert actions.shape == (3, env.unwrapped.kinematic_model.n_joints) and actions.dtype == np.float32
-    for b, (action, phi, y_a, u_m, sigma) in enumerate(singles):
+    report = policy.diagnostics()
+    assert report["u_e"].shape == (3, 3) and report["phi"].shape == (3,)
+    for b, (action, single) in enumerate(singles):
         np.testing.assert_array_equal(actions[b], action)
-        assert policy.phi[b] == phi and policy.y_a[b] == y_a and policy.sigma_min[b] == sigma
-        np.testing.assert_array_equal(policy.u_m[b], u_m)
-    assert policy.singular.shape == (3,)
+        for key, value in single.items():
+            np.testing.assert_array_equal(report[key][b], value, err_msg=key)
 
 
 def test_evaluate_policy_runs_on_a_dummy_vec_env() -> None:

@@ -52,16 +52,23 @@ def recorded(request):
     env.close()
 
 
+def terms_of(policy: ReferencePolicy, obs: dict):
+    """Returns the ControllerTerms behind ``policy.predict(obs)`` for one observation."""
+    layout = policy.observation_layout
+    return policy.controller_terms(obs["observation"][layout["q"]], obs["observation"][layout["ranges"]],
+                                   obs["desired_goal"])
+
+
 def composed(policy: ReferencePolicy, obs: dict) -> np.ndarray:
     """Returns u of (11) composed from the public, validated functions (no joint-limit clamping)."""
     cfg, layout = policy.config, policy.observation_layout
     q = obs["observation"][layout["q"]].astype(np.float64)
     ranges = obs["observation"][layout["ranges"]].astype(np.float64)
     state = policy.kinematic_model.evaluate(q)
-    x_o = policy.obstacle_points(q, ranges, state)
+    x_o = policy.obstacle_points(q, ranges)
     beta = beta_and_gradient(state.x_points, x_o, policy.x_w, policy.r_w, policy.r_s_min, policy.r_s_max)
     x_e, goal = state.x_ee, obs["desired_goal"].astype(np.float64)
-    assert float(navigation_function(x_e, goal, beta.beta, cfg.kappa)) == pytest.approx(policy.phi, abs=1e-12)
+    assert float(navigation_function(x_e, goal, beta.beta, cfg.kappa)) == pytest.approx(policy.diagnostics()["phi"], abs=1e-12)
     grad = navigation_gradient(x_e, goal, beta.beta, beta.grad_beta_ee, cfg.kappa)
     K = speed_floor_gain(float(np.linalg.norm(grad)), cfg.K_e, cfg.speed_floor, cfg.max_gain_ratio)
     u_e = task_space_controller(grad, K)
@@ -71,8 +78,8 @@ def composed(policy: ReferencePolicy, obs: dict) -> np.ndarray:
     y_a = sub_task_function(beta.beta_i, cfg.k_h, cfg.alpha)
     J_s = sub_task_jacobian(beta.beta_i, beta.grad_beta_i, state.jacobians, cfg.k_h, cfg.alpha)
     u_m = null_space_controller(J_s, P, y_a, cfg.k_m) if x_o.shape[0] else np.zeros_like(J_s)
-    assert y_a == pytest.approx(policy.y_a, rel=1e-12)
-    assert smallest_singular_value(J_e) == pytest.approx(policy.sigma_min, rel=1e-9)
+    assert y_a == pytest.approx(policy.diagnostics()["y_a"], rel=1e-12)
+    assert smallest_singular_value(J_e) == pytest.approx(policy.diagnostics()["sigma_min"], rel=1e-9)
     return kinematic_command(J_pinv, P, u_e, u_m)
 
 
@@ -85,10 +92,11 @@ def test_fast_path_equals_the_composed_equations(recorded, config) -> None:
     sensed = 0
     for obs in obs_list:
         policy.predict(obs)
-        if policy.singular:
+        terms = terms_of(policy, obs)
+        if terms.singular:
             continue
-        sensed += policy.n_obstacle_points > 0
-        np.testing.assert_allclose(policy.u, composed(policy, obs), rtol=1e-8, atol=1e-10)
+        sensed += terms.x_obstacles.shape[0] > 0
+        np.testing.assert_allclose(terms.u, composed(policy, obs), rtol=1e-8, atol=1e-10)
     assert sensed >= 10, "the recorded observations must include ray hits"
 
 
@@ -154,7 +162,6 @@ def steps_to_tolerance(env: gym.Env, policy: ReferencePolicy, options: dict, ste
     return None
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("robot", ["kuka_iiwa", "panda"])
 def test_speed_floor_makes_a_run_near_the_goal_enter_the_tolerance(robot: str) -> None:
     env = gym.make(nav_gym.ENV_ID, scenario="empty", robot=robot)
@@ -197,8 +204,8 @@ def test_a_contact_at_the_link_surface_gives_beta_i_zero() -> None:
         for name, env in (("v1", v1), ("v0", v0)):
             obs, _ = env.reset(seed=0, options=options)
             policy = AsPrintedPolicy.from_env(env)
-            policy.predict(obs)
-            results[name] = (policy.last.beta.beta_i.min(), policy.n_obstacle_points)
+            terms = terms_of(policy, obs)
+            results[name] = (terms.beta.beta_i.min(), terms.x_obstacles.shape[0])
         assert results["v1"][1] > 0 and results["v1"][0] == 0.0
         assert results["v0"][0] > 0.0
         assert math.isfinite(results["v0"][0])
@@ -221,7 +228,7 @@ def test_null_space_budget_keeps_the_task_speed_and_stays_in_the_box() -> None:
         budget = ReferencePolicy.from_env(env, null_space_budget=True, **gains)
         a_uniform, _ = uniform.predict(obs)
         a_budget, _ = budget.predict(obs)
-        ev = budget.last
+        ev = terms_of(budget, obs)
         task = ev.J_pinv @ ev.u_e
         assert np.abs(task / limits).max() < 1.0 < np.abs((task + ev.P @ ev.u_m) / limits).max()
         assert np.abs(a_budget).max() == pytest.approx(1.0, abs=1e-6)  # the box is used to its edge
