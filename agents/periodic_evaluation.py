@@ -76,8 +76,9 @@ class PeriodicEvaluation(BaseCallback):
             if done[0]:
                 return infos[0], total
 
-    def evaluate(self) -> dict[str, float]:
-        """Runs the evaluation now, appends its row to the curve, saves the model if it is the best; returns the row."""
+    def record_curve_point(self) -> dict[str, float]:
+        """Plays the evaluation episodes now, appends their row to the curve and saves the model if it is
+        the best so far; returns the row."""
         finals = [self._episode(seed) for seed in self.seeds]
         row = {
             "timesteps": float(self.num_timesteps), "episodes": float(len(finals)),
@@ -119,13 +120,14 @@ class PeriodicEvaluation(BaseCallback):
             os.fsync(f.fileno())
         self.rows.append(row)
 
-    def _on_training_start(self) -> None:
+    def _record_if_due(self) -> None:
         if self.num_timesteps >= self._next:
-            self.evaluate()
+            self.record_curve_point()
             self._next = self.num_timesteps + self.eval_freq
 
+    def _on_training_start(self) -> None:
+        self._record_if_due()
+
     def _on_step(self) -> bool:
-        if self.num_timesteps >= self._next:
-            self.evaluate()
-            self._next = self.num_timesteps + self.eval_freq
+        self._record_if_due()
         return True

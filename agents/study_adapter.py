@@ -6,7 +6,7 @@ fresh Ray worker process (``max_calls=1``), which already gives the isolation a 
 interpreter start and with train.py's exceptions reaching the task as exceptions.
 
 Evaluation uses the public functions of :mod:`nav_gym.evaluation`: ``evaluate`` for the held-out
-episodes, ``open_runner`` + ``run_episode`` to render one episode, and ``PolicySpec`` to label a
+episodes (:func:`held_out_episodes`), ``open_runner`` + ``run_episode`` to render one episode, and ``PolicySpec`` to label a
 saved model with its path relative to the study folder (the ``policy`` column of episodes.csv).
 """
 
@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["check_train_argv", "train", "evaluate", "render_episode", "write_video"]
+__all__ = ["check_train_argv", "train", "held_out_episodes", "render_episode", "write_video"]
 
 
 def check_train_argv(argv: list[str]) -> None:
@@ -73,16 +73,17 @@ def _policy(policy: str, model: Path | None) -> Any:
     return PolicySpec(label=policy, kind="saved", target=str(model))
 
 
-def evaluate(policy: str, model: Path | None, scenario: str, robot: str, episodes: int, seed: int,
-             env_kwargs: Mapping[str, Any], out_dir: Path) -> list[dict[str, Any]]:
-    """Evaluates on episodes seed, ..., seed + episodes - 1; writes episodes.csv, summary.csv and summary.json.
+def held_out_episodes(policy: str, model: Path | None, scenario: str, robot: str, episodes: int, seed: int,
+                      env_kwargs: Mapping[str, Any], out_dir: Path) -> list[dict[str, Any]]:
+    """Returns the records of episodes seed, ..., seed + episodes - 1, which ``nav_gym.evaluation.evaluate``
+    plays and writes into `out_dir` (episodes.csv, summary.csv and summary.json).
 
     `policy` is a built-in name (`model` None) or the label of the saved `model`.
     """
-    from nav_gym.evaluation import evaluate as run
+    from nav_gym.evaluation import evaluate
 
-    records, _ = run(_policy(policy, model), scenario, robot, episodes=episodes, seed=seed, workers=1,
-                     env_kwargs=dict(env_kwargs), out_dir=out_dir, video=False, plots=False, progress=False)
+    records, _ = evaluate(_policy(policy, model), scenario, robot, episodes=episodes, seed=seed, workers=1,
+                          env_kwargs=dict(env_kwargs), out_dir=out_dir, video=False, plots=False, progress=False)
     return records
 
 
@@ -102,7 +103,7 @@ def render_episode(policy: str, model: Path | None, scenario: str, robot: str, s
 
 
 def write_video(frames: list[np.ndarray], path: Path, fps: float) -> Path:
-    """Writes the frames as an MP4 (a GIF without ffmpeg); returns the path written."""
+    """Writes the frames as a video (:func:`nav_gym.reporting.write_video`); returns the path written."""
     from nav_gym.reporting import write_video as write
 
     return write(frames, path, fps=fps)

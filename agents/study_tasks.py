@@ -63,8 +63,8 @@ def _read_files(folder: Path, names: list[str]) -> dict[str, bytes]:
 def _evaluate(spec: dict[str, Any], policy: str, model: Path | None, work: Path) -> tuple[dict[str, bytes], dict]:
     start = time.perf_counter()
     folder = work / "eval"
-    records = study_adapter.evaluate(policy, model, spec["scenario"], spec["robot"], spec["eval_episodes"],
-                                     spec["eval_seed"], spec["env_kwargs"], folder)
+    records = study_adapter.held_out_episodes(policy, model, spec["scenario"], spec["robot"], spec["eval_episodes"],
+                                                spec["eval_seed"], spec["env_kwargs"], folder)
     files = _read_files(folder, ["episodes.csv", "summary.csv"])
     if (folder / "config.json").is_file():
         files["eval_config.json"] = (folder / "config.json").read_bytes()

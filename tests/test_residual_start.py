@@ -208,7 +208,7 @@ def test_curve_starts_at_step_zero_and_best_is_never_worse_than_step_zero(tmp_pa
     best = tmp_path / "best" / "best_model.zip"
     for steps, action, want_best in ((0, 1.0, "1.0"), (10, -1.0, "1.0"), (20, 0.5, "1.0"), (30, 0.7, "1.0")):
         model.action, model.num_timesteps, callback.num_timesteps = action, steps, steps
-        callback.evaluate()
+        callback.record_curve_point()
         assert best.read_text() == want_best  # ties and worse evaluations keep the step-0 model
     curve = read_curve(str(tmp_path / "eval" / "curve.csv"))
     assert [r["timesteps"] for r in curve] == [0, 10, 20, 30] and [r["success_rate"] for r in curve] == [1, 0, 1, 1]
