@@ -116,8 +116,8 @@ def load_trained_policy(path: str | os.PathLike, device: str = "cpu", torch_thre
     """Returns the policy saved at ``path`` (a run directory or a model .zip in it), rebuilt from its files.
 
     ``torch_threads`` (default 1) is applied with ``torch.set_num_threads``: one observation
-    through a small MLP runs ~25x faster on one thread than on torch's default pool here
-    (0.4 ms against 11 ms per predict measured on the 2-core machine); ``None`` leaves it.
+    through a small MLP runs ~25x faster on one thread than on torch's default pool
+    (docs/tuning-log.md, "Loading a saved policy"); ``None`` leaves it.
 
     Reads ``config.json`` (algorithm, residual, residual_scale, env_kwargs, normalize), loads
     the SB3 model and, if the run normalised observations, the matching VecNormalize statistics;

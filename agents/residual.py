@@ -13,10 +13,10 @@ enough to reproduce the reference and the critic can tell what the reference is 
 The goal gate g (d = |x_e - x*| of the observation the action answers) fades the residual out
 within ``goal_gate_radius`` of the goal, so the goal stays an equilibrium of the combined
 controller: near x* the reference's u_e -> 0, and any constant residual would move the
-equilibrium off the goal, by more than the 1 cm tolerance (measured: a residual SAC on
-``cluttered`` lost all of the reference's successes 5k steps after its actor started to learn,
-while its mean final distance shrank). Far from the goal, where the navigation function's local
-minima are, the residual acts in full. ``goal_gate_radius=0`` turns the gate off.
+equilibrium off the goal, by more than the 1 cm tolerance (the run that showed it:
+docs/tuning-log.md, "The residual's scale and goal gate"). Far from the goal, where the
+navigation function's local minima are, the residual acts in full. ``goal_gate_radius=0`` turns
+the gate off.
 
 The pure-RL variant (``residual=False`` in ``train.py``) uses the same agents on the
 unwrapped environment.
@@ -45,9 +45,8 @@ APPLIED_ACTION_KEY = "applied_action"
 """``info`` key of the env action a of the step (HER's relabelling recomputes the residual from it)."""
 
 DEFAULT_RESIDUAL_SCALE = 0.2
-"""Default residual scale: the residual can move each joint's command by a fifth of its range (the published
-residual methods use 0.03-0.3; at 0.5 a residual SAC on cluttered collided in 55 % of its evaluations 5k steps
-after its actor started to learn, at 0.2 in none)."""
+"""Default residual scale: the residual can move each joint's command by a fifth of its range (within the
+published residual methods' 0.03-0.3; measured against 0.5 in docs/tuning-log.md)."""
 
 DEFAULT_GOAL_GATE_RADIUS = 0.1
 """Distance to the goal (m) within which the residual fades out linearly (see the module)."""

@@ -18,8 +18,8 @@ everything it needs with the *kinematic model* alone (joint axes, link frames, s
    environment scales it back and applies Sat (25), the trajectory generator (24) and RISE (28),
    the paper's Section V.
 
-Named deviations from the printed controller (fields of :class:`ReferenceConfig`, which documents
-how each was measured); ``ReferenceConfig.as_printed()`` turns every one off:
+Named deviations from the printed controller (fields of :class:`ReferenceConfig`; how each was
+measured: docs/tuning-log.md); ``ReferenceConfig.as_printed()`` turns every one off:
 
 * ``preserve_direction``: u is scaled uniformly into the velocity box instead of being clipped
   per joint (``clip(u / velocity_limits, -1, 1)``, what Sat (25) does), so saturation keeps the

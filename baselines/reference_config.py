@@ -42,53 +42,8 @@ class ReferenceConfig:
     (``preserve_direction``, ``joint_limit_margin`` and ``speed_floor``); :meth:`as_printed`
     returns the same gains with every deviation off, the controller exactly as printed.
 
-    How the defaults were chosen, first round (``scripts/bench_reference.py sweep``, velocity
-    mode, RISE, v0's ``EnvConfig``; 250 control steps = 10 s per episode; counts are successes /
-    collisions out of the episodes run):
-
-    * Grid on "sparse", seeds 1000-1019, both robots: kappa in {2, 3, 4}, K_e in
-      {0.25, 0.35, 0.5, 1}, alpha in {2, 10, 20, 50, 100}, k_m in {0.1, 1, 5, 20}, with and
-      without ``preserve_direction``. K_e = 1 collides in 2-5 of 20 episodes per robot (the
-      end-effector arrives faster than the 32-ray fans detect a 5-10 cm sphere and the
-      trajectory generator's lag lets it stop); K_e <= 0.5 with alpha >= 10 and k_m >= 5
-      gives 0-1. Without ``preserve_direction`` the iiwa collides in 2-3 of 20 where it
-      collides in 0-1 with it (per-joint clipping of a large u_m turns self-motion into
-      end-effector motion). kappa = 3 or 4 was no better than 2.
-    * Validation on seeds 1100-1139 (40 episodes per cell), the defaults:
-      iiwa empty 40/0, iiwa sparse 32/0, Panda empty 40/0, Panda sparse 35/0.
-      Without ``joint_limit_margin`` (= 0): iiwa empty 38/0 and sparse 28/1, Panda empty
-      40/0 and sparse 34/0 (the iiwa's elbow joint 4 stalls at its limit while J_e^+ still
-      asks it for most of the motion). With K_e = 0.5 instead: iiwa sparse 34/0, Panda sparse
-      36/1 (faster, one collision), so K_e = 0.35. As printed (:meth:`as_printed`, same
-      gains): iiwa empty 38/0, sparse 27/3; Panda empty 40/0, sparse 32/4.
-    * The defaults on the grid's seeds 1000-1019: iiwa empty 20/0, sparse 16/0; Panda empty
-      20/0, sparse 20/0. Over all 240 episodes: no collision.
-    Most remaining "sparse" failures are local minima of phi behind an obstacle (Remark 3)
-    or the last centimetre crept too slowly (end distance 0.01-0.02 m).
-
-    Second round (same command with ``--env``, training seeds only; "sparse" seeds 1000-1039,
-    "cluttered" 1000-1029; successes / episodes, collisions; axis = v0's sensing):
-
-    * Axis sensing, defaults of the first round: iiwa 32/40, 0; Panda 37/40, 0.
-      ``speed_floor`` 0.05: iiwa 31/40, 0; Panda 38/40, 0 (0.1: iiwa 31/40). The floor halves
-      the time of the last centimetres (from 5 cm off: 20 steps to the tolerance instead of 49,
-      both robots), which is why it is on; it moves no local minimum. With ``kappa`` = 4 as well:
-      iiwa 31/40. With ``null_space_budget``: iiwa 32/40 with 1 collision, Panda 39/40, 0 (off,
-      for the collision). Denser fans (96 rays a point) with both: iiwa 26/40, 1 (more sensed
-      points make beta smaller more often, so phi flattens and x_e stalls).
-    * Surface sensing (``sensor_layout="surface"``, 48 points x 16 rays): at r_s,max = 0.35
-      the arm starts inside the obstacles' range at every scene's 0.1 m start clearance,
-      beta ~ 1e-12, phi = 1 and x_e never moves (iiwa 18/40, Panda 27/40 with 2 collisions, with
-      an earlier near-goal gain schedule in place of the speed floor); at
-      r_s,max = 0.25: iiwa sparse 32/40, 0; Panda sparse 29/30, 1; cluttered iiwa 11/30, 1
-      (axis: 7/30, 0), Panda 9/30, 0 (axis: 7/30, 2). On fresh seeds 2000-2049 ("sparse", the
-      defaults above): surface iiwa 38/50, Panda 44/50; axis iiwa 43/50, Panda 45/50; surface
-      without the speed floor iiwa 37/50, Panda 44/50; no collisions in any. So v1 keeps the
-      axis layout and the speed floor.
-    The iiwa's "sparse" failures (seeds 1004, 1005, 1011, 1017, 1025, 1035, 1037 under most
-    settings) are stalls at 0.05-0.9 m: phi's attraction 2 beta e / g^(1 + 1/kappa) is weak far
-    from x* once any beta_i < 1, and behind a sphere the repulsion balances it (Remark 3). No
-    gain or sensing setting tried moved them.
+    How each default was measured (the ``scripts/bench_reference.py sweep`` grids, their seeds
+    and counts) is logged in docs/tuning-log.md, "The reference controller's gains".
     """
 
     kappa: float = 2.0
