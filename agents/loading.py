@@ -69,9 +69,9 @@ class TrainedPolicy:
         self.goal_gate_radius = float(goal_gate_radius)
 
     def _model_observation(self, observation: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], np.ndarray | None]:
-        """Returns (the observation the model sees, a_ref or None)."""
+        """Returns (the observation the model sees, a_ref or None) for a raw observation of arrays."""
         a_ref = None
-        obs = {k: np.asarray(v) for k, v in observation.items()}
+        obs = observation
         if self.residual:
             a_ref, _ = self.reference.predict(obs, deterministic=True)
             a_ref = np.clip(np.asarray(a_ref, dtype=np.float32), -1.0, 1.0)  # as the wrapper does
@@ -90,10 +90,11 @@ class TrainedPolicy:
                              f"desired_goal), got {type(observation).__name__}")
         if REFERENCE_KEY in observation:
             raise ValueError(f"pass the RAW env observation: {REFERENCE_KEY!r} is computed here")
+        observation = {k: np.asarray(v) for k, v in observation.items()}
         obs, a_ref = self._model_observation(observation)
         action, state = self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
         if self.residual:
-            gate = goal_gate({k: np.asarray(v) for k, v in observation.items()}, self.goal_gate_radius)
+            gate = goal_gate(observation, self.goal_gate_radius)
             return combine_actions(a_ref, action, self.scale * gate), state
         return np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0), state
 
@@ -104,7 +105,7 @@ class TrainedPolicy:
 
     def residual_action(self, observation: dict[str, np.ndarray], deterministic: bool = True) -> np.ndarray:
         """Returns the model's own action a_res (residual runs) or action (pure RL) for raw observations."""
-        obs, _ = self._model_observation(observation)
+        obs, _ = self._model_observation({k: np.asarray(v) for k, v in observation.items()})
         return np.asarray(self.model.predict(obs, deterministic=deterministic)[0], dtype=np.float32)
 
     def __repr__(self) -> str:

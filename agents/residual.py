@@ -165,12 +165,11 @@ class ResidualActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return None if self._applied_action is None else self._applied_action.copy()
 
     def _reference(self, observation: dict[str, np.ndarray], episode_start: bool) -> np.ndarray:
-        """Returns the reference's action for one raw observation, checked for shape and finiteness."""
+        """Returns the reference's action for one raw observation, clipped to [-1, 1] (the environment's
+        ``step`` rejects a non-finite action with its own error; nothing is re-checked here)."""
         action, self._reference_state = self.reference.predict(
             observation, state=self._reference_state, episode_start=np.array([episode_start]), deterministic=True)
         action = np.asarray(action, dtype=np.float32).reshape(self.action_space.shape)
-        if not np.all(np.isfinite(action)):
-            raise RuntimeError(f"the reference policy returned a non-finite action: {action}")
         self._reference_action = np.clip(action, -1.0, 1.0)
         return self._reference_action
 

@@ -50,6 +50,7 @@ function of the observation and of the quantities stored by :meth:`ReferencePoli
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 import numpy as np
@@ -71,6 +72,7 @@ from baselines.null_space import (
     pseudo_inverse_and_sigma_min,
 )
 from baselines.reference_config import ReferenceConfig
+from baselines.reference_kernels import _blocked_joints, _velocity_action
 
 __all__ = ["ReferenceConfig", "ReferencePolicy", "ControllerTerms", "DIAGNOSTIC_KEYS"]
 
@@ -246,7 +248,7 @@ class ReferencePolicy:
         d2 = float(e @ e)
         phi, grad_phi = navigation_terms(e, d2, beta.beta, beta.grad_beta_ee, cfg.kappa)
         K_e = cfg.K_e if not cfg.speed_floor else \
-            speed_floor_gain(float(np.sqrt(grad_phi @ grad_phi)), cfg.K_e, cfg.speed_floor, cfg.max_gain_ratio)
+            speed_floor_gain(math.sqrt(float(grad_phi @ grad_phi)), cfg.K_e, cfg.speed_floor, cfg.max_gain_ratio)
         u_e = -K_e * grad_phi
         # Remark 4, (30), (11)
         J_e = jacobians[-1]
@@ -272,11 +274,9 @@ class ReferencePolicy:
             # Deviation (joint-limit clamping, not in the paper): a joint within the margin of a
             # limit that u drives further in is taken out of J_e (its column zeroed) and the
             # command recomputed with the same equations; repeated until no joint is blocked.
-            near = (q <= self._lower_margin) | (q >= self._upper_margin)
-            blocked = near & (((q <= self._lower_margin) & (u < 0.0)) | ((q >= self._upper_margin) & (u > 0.0))) \
-                if near.any() else near
+            blocked, n_blocked = _blocked_joints(q, self._lower_margin, self._upper_margin, u, clamped)
             for _ in range(self.n_joints):
-                if not blocked.any() or np.count_nonzero(~(clamped | blocked)) < J_e.shape[0]:
+                if n_blocked == 0 or np.count_nonzero(~(clamped | blocked)) < J_e.shape[0]:
                     break
                 trial = clamped | blocked
                 J_c = np.where(trial, 0.0, J_e)
@@ -290,7 +290,7 @@ class ReferencePolicy:
                 if use_null_space:
                     u_m = _null_space_command(np.where(clamped, 0.0, J_s), P, y_a, cfg.k_m)
                 u = _command(J_pinv, P, u_e, u_m)
-                blocked = ~clamped & (((q <= self._lower_margin) & (u < 0.0)) | ((q >= self._upper_margin) & (u > 0.0)))
+                blocked, n_blocked = _blocked_joints(q, self._lower_margin, self._upper_margin, u, clamped)
         if cfg.null_space_budget and cfg.preserve_direction and use_null_space:
             u = self._budgeted(J_pinv @ u_e, u - J_pinv @ u_e)
         return ControllerTerms(u=u, u_e=u_e, u_m=u_m, phi=phi, grad_phi=grad_phi, beta=beta, y_a=y_a, J_s=J_s,
@@ -321,13 +321,8 @@ class ReferencePolicy:
     def action_from_command(self, u: npt.ArrayLike) -> np.ndarray:
         """Returns the velocity-mode action clip(u / velocity_limits, -1, 1) as float32 (with
         ``preserve_direction``, u / velocity_limits scaled uniformly into [-1, 1] instead)."""
-        a = np.asarray(u, dtype=np.float64) * self._inv_velocity_limits
-        peak = float(np.abs(a).max()) if a.size else 0.0
-        if peak <= 1.0:
-            return a.astype(np.float32)
-        if self.config.preserve_direction:
-            a = a * (1.0 / peak)
-        return np.clip(a, -1.0, 1.0).astype(np.float32)
+        return _velocity_action(np.asarray(u, dtype=np.float64), self._inv_velocity_limits,
+                                self.config.preserve_direction)
 
     # ------------------------------------------------------------------ SB3 predictor protocol
     def predict(
