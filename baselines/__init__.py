@@ -1,17 +1,18 @@
 """Baselines: the paper's navigation-function controller and its ablations.
 
-``POLICIES`` maps a name to a policy class; every class is built with
-``cls.from_env(env, **gains)`` (gains: fields of :class:`ReferenceConfig`).
+``POLICIES`` maps a name to a policy class, read from the one registry of policy names,
+:data:`nav_gym.policies.POLICY_ENTRY_POINTS` (its ``baselines`` entries); every class is built
+with ``cls.from_env(env, **gains)`` (gains: fields of :class:`ReferenceConfig`).
 """
 
 from baselines.ablations import AsPrintedPolicy, NoNullSpacePolicy, NoObstaclesPolicy
 from baselines.reference import ReferenceConfig, ReferencePolicy
+from nav_gym.policies import POLICY_ENTRY_POINTS, load_entry_point
 
 __all__ = ["POLICIES", "AsPrintedPolicy", "NoNullSpacePolicy", "NoObstaclesPolicy", "ReferenceConfig", "ReferencePolicy"]
 
 POLICIES: dict[str, type[ReferencePolicy]] = {
-    "reference": ReferencePolicy,
-    "reference_as_printed": AsPrintedPolicy,
-    "no_null_space": NoNullSpacePolicy,
-    "no_obstacles": NoObstaclesPolicy,
+    name: load_entry_point(entry_point) for name, entry_point in POLICY_ENTRY_POINTS.items()
+    if entry_point.startswith("baselines.")
 }
+"""The registered policies this package defines, by name."""
