@@ -32,8 +32,8 @@ measured: docs/tuning-log.md); ``ReferenceConfig.as_printed()`` turns every one 
 
 Speed: the per-observation path validates nothing (the configuration, the kinematic model and
 the layout are checked once, at construction) and calls each equation's unchecked kernel
-(``baselines.navigation``, ``baselines.null_space``); only the rays that hit are turned into
-obstacle points.
+(``baselines.navigation``, ``baselines.null_space``, and ``baselines.reference_kernels`` for the
+joint-limit test and the action mapping); only the rays that hit are turned into obstacle points.
 
 Remark 4 is watched: ``singular`` is set when the smallest singular value of J_e is below
 ``delta`` (and J_e^+ is damped only if ``damping > 0``, a third, optional deviation).
