@@ -19,12 +19,10 @@ import numpy as np
 
 from agents.observation import ObservationFlattener
 from agents.residual import REFERENCE_KEY, augment_observation, augmented_observation_space, combine_actions, goal_gate
-from agents.run_dir import (CONFIG_NAME, EXPECTED_FILES, MODEL_NAME, REPLAY_BUFFER_NAME, VECNORMALIZE_NAME, RunFiles,
-                            run_files)
+from agents.run_dir import EXPECTED_FILES, RunFiles, run_files
 from nav_gym.policies import diagnostics_of
 
-__all__ = ["load_trained_policy", "TrainedPolicy", "RunFiles", "run_files", "CONFIG_NAME", "MODEL_NAME",
-           "VECNORMALIZE_NAME", "REPLAY_BUFFER_NAME", "make_env_id"]
+__all__ = ["load_trained_policy", "TrainedPolicy", "make_env_id"]
 
 
 def make_env_id() -> str:

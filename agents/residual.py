@@ -164,7 +164,7 @@ class ResidualActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         """Returns the env action a = clip(a_ref + scale * a_res, -1, 1) of the latest step (None before one)."""
         return None if self._applied_action is None else self._applied_action.copy()
 
-    def _reference(self, observation: dict[str, np.ndarray], episode_start: bool) -> np.ndarray:
+    def _compute_reference_action(self, observation: dict[str, np.ndarray], episode_start: bool) -> np.ndarray:
         """Returns the reference's action for one raw observation, clipped to [-1, 1] (the environment's
         ``step`` rejects a non-finite action with its own error; nothing is re-checked here)."""
         action, self._reference_state = self.reference.predict(
@@ -179,7 +179,7 @@ class ResidualActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._reference_state = None
         self._applied_action = None
         self._gate = float(goal_gate(observation, self.goal_gate_radius)[0])
-        a_ref = self._reference(observation, episode_start=True)
+        a_ref = self._compute_reference_action(observation, episode_start=True)
         return augment_observation(observation, a_ref), info
 
     def step(self, action):
@@ -197,7 +197,7 @@ class ResidualActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._applied_action = applied
         info[APPLIED_ACTION_KEY] = applied
         self._gate = float(goal_gate(observation, self.goal_gate_radius)[0])
-        next_ref = self._reference(observation, episode_start=False)
+        next_ref = self._compute_reference_action(observation, episode_start=False)
         return augment_observation(observation, next_ref), reward, terminated, truncated, info
 
     def diagnostics(self) -> Mapping[str, Any]:

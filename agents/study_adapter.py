@@ -64,7 +64,7 @@ def train(argv: list[str], log: Path) -> None:
         raise RuntimeError(f"train.py exited with {code}: {_message(log.read_text(encoding='utf-8', errors='replace'))}")
 
 
-def _policy(policy: str, model: Path | None) -> Any:
+def _policy_spec(policy: str, model: Path | None) -> Any:
     """Returns what nav_gym.evaluation takes: a built-in name, or the saved `model` labelled `policy`."""
     if model is None:
         return policy
@@ -82,7 +82,7 @@ def held_out_episodes(policy: str, model: Path | None, scenario: str, robot: str
     """
     from nav_gym.evaluation import evaluate
 
-    records, _ = evaluate(_policy(policy, model), scenario, robot, episodes=episodes, seed=seed, workers=1,
+    records, _ = evaluate(_policy_spec(policy, model), scenario, robot, episodes=episodes, seed=seed, workers=1,
                           env_kwargs=dict(env_kwargs), out_dir=out_dir, video=False, plots=False, progress=False)
     return records
 
@@ -92,7 +92,7 @@ def render_episode(policy: str, model: Path | None, scenario: str, robot: str, s
     """Returns (record, frames, fps) of one rendered episode reset with `seed`."""
     from nav_gym.evaluation import open_runner, run_episode
 
-    runner = open_runner(_policy(policy, model), scenario, robot, dict(env_kwargs))
+    runner = open_runner(_policy_spec(policy, model), scenario, robot, dict(env_kwargs))
     try:
         env, loaded = runner.pair(scenario)
         fps = float(env.unwrapped.config.control_frequency)
