@@ -1,4 +1,6 @@
-"""The registry of named policies: ``"module:attribute"`` entry points, imported only when used.
+"""Policies as nav_gym sees them: the protocol they follow and the registry of named ones.
+
+The registry holds ``"module:attribute"`` entry points, imported only when used.
 
 As ``gym.register`` names an environment by the string of its entry point, a policy is named
 here by the string of a class (or function) with ``from_env(env) -> policy``; nothing is
@@ -68,6 +70,7 @@ class Diagnosed(Protocol):
 def diagnostics_of(policy: Any) -> Mapping[str, Any]:
     """Returns ``policy.diagnostics()``, or an empty mapping if the policy does not report any (:class:`Diagnosed`)."""
     return policy.diagnostics() if isinstance(policy, Diagnosed) else {}
+
 
 POLICY_ENTRY_POINTS: dict[str, str] = {
     "reference": "baselines.reference:ReferencePolicy",
