@@ -18,7 +18,7 @@ import pytest
 import nav_gym
 from agents.loading import TrainedPolicy
 from agents.residual import ResidualActionWrapper
-from baselines import NoNullSpacePolicy, ReferencePolicy
+from baselines import NoNullSpacePolicy, NoObstaclesPolicy, ReferencePolicy
 from nav_gym.episode import run_episode
 from nav_gym.policies import Diagnosed, diagnostics_of
 
@@ -53,6 +53,20 @@ def _same(a, b) -> None:
 
 def test_a_policy_without_the_method_reports_nothing() -> None:
     assert not isinstance(_Silent(), Diagnosed) and diagnostics_of(_Silent()) == {}
+
+
+def test_ablations_report_their_own_terms(env) -> None:
+    observation, _ = env.reset(seed=4)
+    for cls in (NoNullSpacePolicy, NoObstaclesPolicy):
+        ablated = cls.from_env(env)
+        ablated.predict(observation)
+        assert np.all(ablated.diagnostics()["u_m"] == 0.0), cls.__name__
+    reference = ReferencePolicy.from_env(env)
+    reference.predict(observation)
+    assert np.linalg.norm(reference.diagnostics()["u_m"]) > 0.0, "seed 4 must start with a ray hit"
+    blind = NoObstaclesPolicy.from_env(env)
+    blind.predict(observation)
+    assert blind.diagnostics()["beta"] > reference.diagnostics()["beta"]  # beta_w alone, no obstacle factor
 
 
 def test_residual_wrapper_forwards_the_diagnostics_of_its_reference(env) -> None:

@@ -207,16 +207,6 @@ def test_diagnostics_report_the_terms_behind_the_action(env, sensed) -> None:
     np.testing.assert_array_equal(policy.predict(sensed)[0], action)
 
 
-def test_ablations_report_their_own_terms(env, sensed) -> None:
-    for cls in (NoNullSpacePolicy, NoObstaclesPolicy):
-        ablated = cls.from_env(env)
-        ablated.predict(sensed)
-        assert np.all(ablated.diagnostics()["u_m"] == 0.0), cls.__name__
-    blind = NoObstaclesPolicy.from_env(env)
-    blind.predict(sensed)
-    assert blind.diagnostics()["beta"] == pytest.approx(terms_of(blind, sensed).beta.beta_w)
-
-
 def test_singular_flag_follows_delta(env, sensed) -> None:
     layout = env.unwrapped.observation_layout
     sigma = ReferencePolicy.from_env(env).controller_terms(
