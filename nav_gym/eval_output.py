@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 import os
 import shutil
 from collections.abc import Mapping, Sequence
@@ -28,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from nav_gym.episode import RECORD_KEYS
+from nav_gym.result_files import jsonable, write_csv, write_json
 
 __all__ = ["OutputError", "EvaluationOutput", "OUTPUT_FILES", "read_records"]
 
@@ -97,25 +97,6 @@ def read_records(path: Path) -> list[dict[str, Any]]:
     return records
 
 
-def _atomic_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
-
-
-def _jsonable(value: Any) -> Any:
-    """Returns ``value`` with tuples as lists and non-finite floats as None (strict JSON)."""
-    if isinstance(value, Mapping):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if hasattr(value, "item") and not isinstance(value, (str, bytes)):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
 class EvaluationOutput:
     """One evaluation's output folder. Build it with :meth:`open`; then ``append`` each finished
     record and ``finish`` (or ``write_partial`` after an interruption)."""
@@ -135,7 +116,7 @@ class EvaluationOutput:
         evaluation with other settings and ``overwrite`` is False.
         """
         folder = Path(folder)
-        settings = _jsonable(dict(settings))
+        settings = jsonable(dict(settings))
         if folder.exists() and not folder.is_dir():
             raise OutputError(f"--out {str(folder)!r} is a file, not a folder")
         try:
@@ -205,20 +186,12 @@ class EvaluationOutput:
     def write_config(self, complete: bool) -> None:
         """Writes config.json: the settings, whether every episode is done and how many are."""
         data = {**self.settings, "complete": bool(complete), "episodes_done": len(self.done)}
-        path = self.folder / "config.json"
-        _atomic_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
-        self.written.add(path)
+        self.written.add(write_json(data, self.folder / "config.json"))
 
     def write_summary(self, rows: Sequence[Mapping[str, Any]]) -> None:
-        """Writes summary.csv and summary.json of ``rows`` (from ``reporting.aggregate``)."""
-        from nav_gym import reporting
-
-        for name, write in (("summary.csv", reporting.write_csv), ("summary.json", reporting.write_json)):
-            path = self.folder / name
-            tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
-            write(list(rows), tmp)
-            os.replace(tmp, path)
-            self.written.add(path)
+        """Writes summary.csv and summary.json of ``rows`` (from :func:`nav_gym.summary.aggregate`)."""
+        self.written.add(write_csv(rows, self.folder / "summary.csv"))
+        self.written.add(write_json(list(rows), self.folder / "summary.json"))
 
     def sort_records(self, order: Sequence[tuple[str, int]]) -> list[dict[str, Any]]:
         """Returns the records in ``order`` of (scenario, index) and rewrites episodes.csv in that order."""

@@ -1,4 +1,4 @@
-"""Tests for nav_gym.reporting: aggregation, tables, CSV/JSON files, plots and videos."""
+"""Tests for nav_gym.reporting: summary rows, tables, CSV/JSON files, plots and videos."""
 
 from __future__ import annotations
 
@@ -10,12 +10,12 @@ import subprocess
 from pathlib import Path
 from typing import Any
 
-import imageio.v3 as iio
 import numpy as np
 import pytest
 from rich.console import Console
 
-import nav_gym.reporting as reporting
+from nav_gym import episode_plot
+from nav_gym.eval_output import read_records
 from nav_gym.reporting import (
     MEAN_KEYS,
     RATE_KEYS,
@@ -24,10 +24,11 @@ from nav_gym.reporting import (
     print_table,
     write_csv,
     write_json,
-    write_results,
     write_video,
 )
-from nav_gym.statistics import bootstrap_mean_interval, summarise, wilson_interval
+from nav_gym.statistics import bootstrap_mean_interval, wilson_interval
+
+REPO = Path(__file__).resolve().parents[1]
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -111,25 +112,18 @@ def test_aggregate_means_equal_statistics_functions(records: list[dict[str, Any]
     assert reference["path_length_n"] == 4
 
 
-def test_aggregate_row_is_summarise_of_group(records: list[dict[str, Any]]) -> None:
+def test_aggregate_row_is_the_intervals_of_its_group(records: list[dict[str, Any]]) -> None:
     group = [r for r in records if r["policy"] == "reference"]
-    episodes = [{**r, "time_to_goal": r["time_to_goal"] if r["success"] else None} for r in group]
-    expected = summarise(episodes, RATE_KEYS, MEAN_KEYS, 0.9, 300, 4)
     row = aggregate(records, confidence=0.9, n_resamples=300, rng=4)[0]
     assert row["confidence"] == 0.9
     for key in RATE_KEYS:
+        k = sum(r[key] for r in group)
         assert [row[f"{key}_rate"], row[f"{key}_rate_low"], row[f"{key}_rate_high"]] == [
-            expected[key]["value"],
-            expected[key]["low"],
-            expected[key]["high"],
-        ]
+            k / 4, *wilson_interval(k, 4, 0.9)]
     for key in MEAN_KEYS:
+        values = [r[key] for r in group if r[key] is not None and (key != "time_to_goal" or r["success"])]
         assert [row[f"{key}_mean"], row[f"{key}_mean_low"], row[f"{key}_mean_high"], row[f"{key}_n"]] == [
-            expected[key]["value"],
-            expected[key]["low"],
-            expected[key]["high"],
-            expected[key]["n"],
-        ]
+            *bootstrap_mean_interval(values, 0.9, 300, 4), len(values)]
 
 
 def test_aggregate_undefined_means() -> None:
@@ -144,21 +138,34 @@ def test_aggregate_undefined_means() -> None:
     assert aggregate([]) == []
 
 
-def test_aggregate_rejects_bad_records(records: list[dict[str, Any]]) -> None:
+def test_aggregate_rejects_records_without_the_keys_or_with_non_boolean_rates(records: list[dict[str, Any]]) -> None:
     broken = [dict(record) for record in records]
     del broken[2]["collision"]
-    with pytest.raises(ValueError, match=r"records\[2\] is missing the key 'collision'"):
-        aggregate(broken)
-    with pytest.raises(ValueError, match=r"records\[0\]\['policy'\] must be a string"):
-        aggregate([make_record(3, 0, True)])  # type: ignore[arg-type]
-    with pytest.raises(ValueError, match=r"records\[1\]\['success'\] must be a boolean"):
+    with pytest.raises(ValueError, match=r"keys \['collision'\]"):
+        aggregate([{k: v for k, v in r.items() if k != "collision"} for r in records])
+    with pytest.raises(ValueError, match=r"'collision' must be True or False"):
+        aggregate(broken)  # one record without it: a missing value, not a boolean
+    with pytest.raises(ValueError, match=r"'success' must be True or False"):
         aggregate([make_record("p", 0, True), make_record("q", 0, "yes")])  # type: ignore[arg-type]
-    with pytest.raises(ValueError, match=r"records\[0\]\['path_length'\] must be a real number"):
-        aggregate([make_record("p", 0, True, path_length="far")])
-    with pytest.raises(ValueError, match=r"records\[0\]\['control_effort'\] must be finite"):
-        aggregate([make_record("p", 0, True, control_effort=-math.inf)])
-    with pytest.raises(ValueError, match="records must be a sequence"):
-        aggregate(records[0])  # type: ignore[arg-type]
+
+
+def test_aggregate_reproduces_the_committed_summary_of_an_evaluation(tmp_path: Path) -> None:
+    """The committed reference-suite summary.csv (hand-written intervals), recomputed from its episodes.csv
+    with SciPy's: the same file up to the last digits of the interval ends (SciPy sums in another order)."""
+    folder = REPO / "results" / "reference_suite" / "v1" / "panda" / "reference"
+    written = write_csv(aggregate(read_records(folder / "episodes.csv")), tmp_path / "summary.csv")
+    with (folder / "summary.csv").open(newline="") as handle:
+        committed = list(csv.reader(handle))
+    with written.open(newline="") as handle:
+        now = list(csv.reader(handle))
+    assert now[0] == committed[0] and len(now) == len(committed) == 5  # header and the four scenarios
+    assert written.read_bytes().count(b"\r\n") == (folder / "summary.csv").read_bytes().count(b"\r\n") == 5
+    for row_now, row_then in zip(now[1:], committed[1:]):
+        for column, a, b in zip(now[0], row_now, row_then):
+            if column.endswith(("_low", "_high")) and a != b:
+                assert float(a) == pytest.approx(float(b), rel=1e-12), column
+            else:
+                assert a == b, column
 
 
 # ----------------------------------------------------------------------------- table
@@ -185,38 +192,24 @@ def test_print_table_shows_undefined_means_as_dash() -> None:
     assert any(line.split("│")[3].strip() == "-" for line in text.splitlines() if line.startswith("│never"))
 
 
-def test_print_table_rejects_rows_that_are_not_summary_rows(records: list[dict[str, Any]]) -> None:
-    with pytest.raises(ValueError, match=r"rows\[0\] is missing the key 'n'"):
-        print_table(records, console=Console(file=io.StringIO()))
-
-
 # ----------------------------------------------------------------------------- CSV / JSON
 
 
 def test_csv_roundtrip(tmp_path: Path, records: list[dict[str, Any]]) -> None:
     rows = aggregate(records)
-    path = write_csv(records, tmp_path / "nested" / "episodes.csv")
+    path = write_csv(rows, tmp_path / "nested" / "summary.csv")
     with path.open(newline="") as handle:
         read = list(csv.DictReader(handle))
-    assert len(read) == len(records)
-    assert list(read[0]) == list(records[0])
-    assert read[2]["policy"] == "reference" and read[2]["collision"] == "True" and read[0]["time_to_goal"] == "2.0"
-    assert read[2]["time_to_goal"] == ""  # None
-    assert float(read[5]["time_to_goal"]) == 4.5  # numpy float written as a plain number
-    assert float(read[3]["path_length"]) == records[3]["path_length"]  # exact round-trip
-    summary_path = write_csv(rows, tmp_path / "summary.csv")
-    with summary_path.open(newline="") as handle:
-        summary = list(csv.DictReader(handle))
-    assert float(summary[0]["success_rate_low"]) == rows[0]["success_rate_low"]
-    assert int(summary[1]["n"]) == 3
+    assert list(read[0]) == list(rows[0])
+    assert read[0]["policy"] == "reference" and int(read[1]["n"]) == 3 and read[0]["confidence"] == "0.95"
+    assert float(read[0]["success_rate_low"]) == rows[0]["success_rate_low"]  # exact round-trip
+    assert read[1]["time_to_goal_mean"] == "4.5"
 
 
-def test_csv_union_of_columns_and_json_cells(tmp_path: Path) -> None:
-    path = write_csv([{"a": 1, "b": np.array([1.0, 2.0])}, {"a": 2, "c": float("nan")}], tmp_path / "x.csv")
-    with path.open(newline="") as handle:
-        read = list(csv.DictReader(handle))
-    assert list(read[0]) == ["a", "b", "c"]
-    assert json.loads(read[0]["b"]) == [1.0, 2.0] and read[0]["c"] == "" and read[1]["c"] == "nan"
+def test_csv_union_of_columns_and_undefined_cells(tmp_path: Path) -> None:
+    path = write_csv([{"a": 1, "b": True}, {"a": 2, "c": float("nan")}, {"a": 3, "c": math.inf}], tmp_path / "x.csv")
+    assert path.read_text().splitlines() == ["a,b,c", "1,True,nan", "2,nan,nan", "3,nan,inf"]
+    assert write_csv([], tmp_path / "empty.csv").read_text() == ""
 
 
 def test_json_roundtrip_converts_numpy(tmp_path: Path) -> None:
@@ -234,19 +227,8 @@ def test_json_roundtrip_converts_numpy(tmp_path: Path) -> None:
         "pair": [1, 2.5],
         "path": str(tmp_path),
     }
-    with pytest.raises(ValueError, match=r"obj\['bad'\]"):
+    with pytest.raises(TypeError, match="object"):
         write_json({"bad": object()}, tmp_path / "bad.json")
-
-
-def test_write_results_writes_three_files(tmp_path: Path, records: list[dict[str, Any]]) -> None:
-    rows = aggregate(records)
-    paths = write_results(tmp_path / "run", records, rows)
-    assert {path.name for path in paths.values()} == {"episodes.csv", "summary.csv", "summary.json"}
-    loaded = json.loads(paths["summary_json"].read_text())
-    assert len(loaded) == 2 and loaded[0]["success_rate"] == 0.75
-    assert loaded[1]["time_to_goal_mean"] == 4.5
-    with paths["episodes"].open(newline="") as handle:
-        assert len(list(csv.DictReader(handle))) == len(records)
 
 
 # ----------------------------------------------------------------------------- plots
@@ -304,7 +286,7 @@ def test_plot_episode_without_reference_signals_or_obstacles(tmp_path: Path) -> 
 def test_box_corners_turn_with_yaw_about_world_z() -> None:
     center = np.array([1.0, 2.0, 3.0])
     half = np.array([0.3, 0.1, 0.2])
-    corners = reporting._box_corners(center, half, math.pi / 2)
+    corners = episode_plot._box_corners(center, half, math.pi / 2)
     # A quarter turn swaps the x and y extents; z is unchanged.
     np.testing.assert_allclose(corners.min(axis=0), center - [0.1, 0.3, 0.2], atol=1e-12)
     np.testing.assert_allclose(corners.max(axis=0), center + [0.1, 0.3, 0.2], atol=1e-12)
@@ -313,96 +295,53 @@ def test_box_corners_turn_with_yaw_about_world_z() -> None:
     for sx, sy, sz in [(-1, -1, -1), (1, -1, -1), (1, 1, -1), (-1, 1, -1), (-1, -1, 1), (1, -1, 1), (1, 1, 1), (-1, 1, 1)]:
         bx, by, bz = sx * half[0], sy * half[1], sz * half[2]
         loop.append(center + [math.cos(yaw) * bx - math.sin(yaw) * by, math.sin(yaw) * bx + math.cos(yaw) * by, bz])
-    np.testing.assert_allclose(reporting._box_corners(center, half, yaw), np.array(loop), atol=1e-12)
-    faces = reporting._box_faces(corners)
+    np.testing.assert_allclose(episode_plot._box_corners(center, half, yaw), np.array(loop), atol=1e-12)
+    faces = episode_plot._box_faces(corners)
     assert faces.shape == (6, 4, 3)
     # Every face is planar and lies on the box surface: each corner is used by exactly three faces.
     used = np.array([[np.any(np.all(np.isclose(face, corner), axis=1)) for face in faces] for corner in corners])
     assert np.all(used.sum(axis=1) == 3)
 
 
-@pytest.mark.parametrize(
-    "change, name",
-    [
-        (lambda t: t.pop("x_ee"), r"trace is missing the key 'x_ee'"),
-        (lambda t: t.update(x_ee=np.zeros((5, 3))), r"trace\['x_ee'\] must have shape \(60, 3\)"),
-        (lambda t: t.update(goal=np.zeros(2)), r"trace\['goal'\] must have shape \(3\)"),
-        (lambda t: t.update(phi=np.zeros(4)), r"trace\['phi'\]"),
-        (lambda t: t.update(time=np.zeros(0)), r"trace\['time'\]"),
-        (lambda t: t.update(obstacles=[{"kind": "cone", "center": (0, 0, 0)}]), r"trace\['obstacles'\]\[0\]\['kind'\]"),
-        (lambda t: t.update(obstacles=[{"kind": "sphere", "center": (0, 0, 0), "radius": -1}]), "radius"),
-        (
-            lambda t: t.update(obstacles=[{"kind": "box", "center": (0, 0, 0), "half_extents": (1, 0, 1)}]),
-            "half_extents",
-        ),
-        (lambda t: t.update(obstacles=[{"kind": "box", "center": (0, 0), "half_extents": (1, 1, 1)}]), "center"),
-        (
-            lambda t: t.update(obstacles=[{"kind": "box", "center": (0, 0, 0), "half_extents": (1, 1, 1), "yaw": "x"}]),
-            "yaw",
-        ),
-    ],
-)
-def test_plot_episode_rejects_bad_trace(tmp_path: Path, change: Any, name: str) -> None:
-    trace = make_trace()
-    change(trace)
-    with pytest.raises(ValueError, match=name):
-        plot_episode(trace, tmp_path / "x.png")
-
-
 # ----------------------------------------------------------------------------- video
 
 
-def random_frames(count: int, height: int = 33, width: int = 47) -> list[np.ndarray]:
+def random_frames(count: int, height: int = 240, width: int = 320) -> list[np.ndarray]:
     rng = np.random.default_rng(0)
     return [rng.integers(0, 256, size=(height, width, 3), dtype=np.uint8) for _ in range(count)]
 
 
-def test_write_video_gif_frame_count(tmp_path: Path) -> None:
-    path = write_video(random_frames(6), tmp_path / "clip.gif", fps=10)
-    assert path == tmp_path / "clip.gif"
-    frames = iio.imread(path, index=None)
-    assert frames.shape[0] == 6 and frames.shape[1:3] == (33, 47)
+def test_write_video_mp4_holds_every_frame(tmp_path: Path) -> None:
+    import imageio_ffmpeg
+
+    path = write_video(random_frames(8, 34, 48), tmp_path / "videos" / "clip.mp4", fps=25)
+    assert path == tmp_path / "videos" / "clip.mp4"
+    assert imageio_ffmpeg.count_frames_and_secs(str(path)) == (8, pytest.approx(8 / 25, abs=0.05))
+    decoded = subprocess.run(
+        [imageio_ffmpeg.get_ffmpeg_exe(), "-v", "error", "-i", str(path), "-f", "rawvideo", "-pix_fmt", "rgb24", "-"],
+        capture_output=True,
+        check=True,
+    ).stdout
+    assert len(decoded) == 8 * 34 * 48 * 3  # the frames' own size, not rescaled
 
 
-def test_write_video_mp4_or_gif_fallback(tmp_path: Path) -> None:
-    path = write_video(random_frames(8), tmp_path / "clip.mp4", fps=25)
-    assert path.exists() and path.stat().st_size > 0
-    if path.suffix == ".mp4":
-        import imageio_ffmpeg
+def test_write_video_of_rendered_frames(tmp_path: Path) -> None:
+    import gymnasium as gym
 
-        assert imageio_ffmpeg.count_frames_and_secs(str(path))[0] == 8
-        decoded = subprocess.run(
-            [imageio_ffmpeg.get_ffmpeg_exe(), "-v", "error", "-i", str(path), "-f", "rawvideo", "-pix_fmt", "rgb24", "-"],
-            capture_output=True,
-            check=True,
-        ).stdout
-        assert len(decoded) == 8 * 34 * 48 * 3  # 8 frames, odd 33 x 47 padded to even 34 x 48
-    else:
-        assert iio.imread(path, index=None).shape[0] == 8
+    import nav_gym
+
+    env = gym.make(nav_gym.ENV_ID, render_mode="rgb_array")
+    env.reset(seed=0)
+    frames = [env.render()]
+    env.close()
+    assert frames[0].shape == (240, 320, 3) and frames[0].dtype == np.uint8
+    assert write_video(frames, tmp_path / "one.mp4", fps=25).stat().st_size > 0
 
 
-def test_write_video_falls_back_to_gif_without_ffmpeg(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(reporting, "_ffmpeg_available", lambda: False)
-    path = write_video(random_frames(5), tmp_path / "clip.mp4", fps=5)
-    assert path == tmp_path / "clip.gif"
-    assert iio.imread(path, index=None).shape[0] == 5
-
-
-@pytest.mark.parametrize(
-    "frames, path, fps, name",
-    [
-        ([], "a.gif", 10, "frames must contain"),
-        ([np.zeros((4, 4, 3), dtype=np.float32)], "a.gif", 10, r"frames\[0\]"),
-        ([np.zeros((4, 4), dtype=np.uint8)], "a.gif", 10, r"frames\[0\]"),
-        ([np.zeros((4, 4, 3), np.uint8), np.zeros((4, 5, 3), np.uint8)], "a.gif", 10, r"frames\[1\]"),
-        ([np.zeros((4, 4, 3), np.uint8)], "a.gif", 0, "fps"),
-        ([np.zeros((4, 4, 3), np.uint8)], "a.gif", float("inf"), "fps"),
-        ([np.zeros((4, 4, 3), np.uint8)], "a.avi", 10, "path"),
-    ],
-)
-def test_write_video_rejects_bad_input(tmp_path: Path, frames: Any, path: str, fps: float, name: str) -> None:
+@pytest.mark.parametrize("frames, path, name", [([], "a.mp4", "frames"), (random_frames(1), "a.gif", "path")])
+def test_write_video_rejects_bad_input(tmp_path: Path, frames: Any, path: str, name: str) -> None:
     with pytest.raises(ValueError, match=name):
-        write_video(frames, tmp_path / path, fps)
+        write_video(frames, tmp_path / path, 10)
 
 
 def test_plot_episode_accepts_environment_obstacle_dicts(tmp_path: Path) -> None:
