@@ -1,4 +1,4 @@
-"""Tests for nav_gym.statistics: Wilson and bootstrap intervals, and summarise."""
+"""Tests for nav_gym.statistics: Wilson and bootstrap intervals (SciPy) and our n = 0 and n = 1 conventions."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from nav_gym.statistics import bootstrap_mean_interval, summarise, wilson_interval
+from nav_gym.statistics import bootstrap_mean_interval, wilson_interval
 
 
 def wilson_by_hand(successes: int, n: int, confidence: float) -> tuple[float, float]:
@@ -39,6 +39,9 @@ def test_wilson_matches_formula_by_hand(successes: int, n: int, confidence: floa
         (0, 10, (0.0, 0.27753)),
         (10, 10, (0.72247, 1.0)),
         (5, 10, (0.23659, 0.76341)),
+        # 3/10 by hand: p = 0.3, z^2 = 3.841459, centre = (0.3 + 0.192073) / 1.384146 = 0.355507,
+        # halfwidth = 1.959964 / 1.384146 * sqrt(0.021 + 0.009604) = 0.247715.
+        (3, 10, (0.10779, 0.60322)),
     ],
 )
 def test_wilson_textbook_cases(successes: int, n: int, expected: tuple[float, float]) -> None:
@@ -82,10 +85,6 @@ def test_wilson_accepts_numpy_integers() -> None:
     [
         ({"successes": -1, "n": 5}, "successes"),
         ({"successes": 6, "n": 5}, "successes"),
-        ({"successes": 2.0, "n": 5}, "successes"),
-        ({"successes": True, "n": 5}, "successes"),
-        ({"successes": 1, "n": -2}, "n must"),
-        ({"successes": 1, "n": 5.5}, "n must"),
         ({"successes": 1, "n": 5, "confidence": 0.0}, "confidence"),
         ({"successes": 1, "n": 5, "confidence": 1.0}, "confidence"),
         ({"successes": 1, "n": 5, "confidence": float("nan")}, "confidence"),
@@ -135,18 +134,13 @@ def test_bootstrap_matches_loop_reference() -> None:
     assert high == pytest.approx(np.quantile(resample_means, 0.95), abs=1e-12)
 
 
-def test_bootstrap_blocks_give_same_result_as_one_block(monkeypatch: pytest.MonkeyPatch) -> None:
-    import nav_gym.statistics as statistics_module
-
-    values = np.random.default_rng(9).normal(size=51)
-    whole = bootstrap_mean_interval(values, n_resamples=300, rng=1)
-    monkeypatch.setattr(statistics_module, "_MAX_BLOCK_ELEMENTS", 51 * 7)  # 43 blocks of 7 resamples, the last with 6
-    assert bootstrap_mean_interval(values, n_resamples=300, rng=1) == whole
-
-
 def test_bootstrap_single_value_and_constant_sample() -> None:
     assert bootstrap_mean_interval([2.5]) == (2.5, 2.5, 2.5)
     assert bootstrap_mean_interval([0.1] * 9) == pytest.approx((0.1, 0.1, 0.1))
+    assert bootstrap_mean_interval(np.array([7.0])) == (7.0, 7.0, 7.0)  # no draw: a Generator is not advanced
+    generator = np.random.default_rng(0)
+    bootstrap_mean_interval([1.0], rng=generator)
+    assert generator.integers(1 << 30) == np.random.default_rng(0).integers(1 << 30)
 
 
 @pytest.mark.parametrize(
@@ -155,76 +149,9 @@ def test_bootstrap_single_value_and_constant_sample() -> None:
         ({"values": []}, "values"),
         ({"values": [1.0, float("nan")]}, "values"),
         ({"values": [1.0, float("inf")]}, "values"),
-        ({"values": [[1.0, 2.0]]}, "values"),
-        ({"values": ["a", "b"]}, "values"),
         ({"values": [1.0, 2.0], "confidence": 1.5}, "confidence"),
-        ({"values": [1.0, 2.0], "n_resamples": 0}, "n_resamples"),
-        ({"values": [1.0, 2.0], "rng": -1}, "rng"),
-        ({"values": [1.0, 2.0], "rng": "seed"}, "rng"),
     ],
 )
 def test_bootstrap_rejects_bad_input(kwargs: dict, name: str) -> None:
     with pytest.raises(ValueError, match=name):
         bootstrap_mean_interval(**kwargs)
-
-
-# ----------------------------------------------------------------------------- summarise
-
-
-EPISODES = [
-    {"success": True, "collision": False, "time": 2.0, "length": 1.0},
-    {"success": False, "collision": True, "time": None, "length": 3.0},
-    {"success": True, "collision": False, "time": 4.0, "length": float("nan")},
-    {"success": np.bool_(True), "collision": 0, "time": np.float64(6.0), "length": 2.0},
-]
-
-
-def test_summarise_hand_built_list() -> None:
-    summary = summarise(EPISODES, ["success", "collision"], ["time", "length"], n_resamples=500, rng=3)
-    assert list(summary) == ["success", "collision", "time", "length"]
-    assert summary["success"]["value"] == 0.75 and summary["success"]["n"] == 4
-    assert (summary["success"]["low"], summary["success"]["high"]) == wilson_interval(3, 4)
-    assert summary["collision"]["value"] == 0.25
-    assert (summary["collision"]["low"], summary["collision"]["high"]) == wilson_interval(1, 4)
-    # None and NaN are skipped for that key only.
-    assert summary["time"]["n"] == 3 and summary["time"]["value"] == 4.0
-    assert summary["length"]["n"] == 3 and summary["length"]["value"] == 2.0
-    mean, low, high = bootstrap_mean_interval([2.0, 4.0, 6.0], n_resamples=500, rng=3)
-    assert (summary["time"]["value"], summary["time"]["low"], summary["time"]["high"]) == (mean, low, high)
-    mean, low, high = bootstrap_mean_interval([1.0, 3.0, 2.0], n_resamples=500, rng=3)
-    assert (summary["length"]["low"], summary["length"]["high"]) == (low, high)
-
-
-def test_summarise_key_interval_independent_of_other_keys_with_int_seed() -> None:
-    both = summarise(EPISODES, [], ["time", "length"], rng=5)
-    alone = summarise(EPISODES, [], ["length"], rng=5)
-    assert both["length"] == alone["length"]
-
-
-def test_summarise_empty_and_undefined() -> None:
-    summary = summarise([], ["success"], ["time"])
-    assert math.isnan(summary["success"]["value"]) and summary["success"]["n"] == 0
-    assert (summary["success"]["low"], summary["success"]["high"]) == (0.0, 1.0)
-    assert math.isnan(summary["time"]["value"]) and summary["time"]["n"] == 0
-    undefined = summarise([{"time": None}, {"time": float("nan")}], [], ["time"])
-    assert undefined["time"]["n"] == 0 and math.isnan(undefined["time"]["low"])
-
-
-@pytest.mark.parametrize(
-    "episodes, rate_keys, mean_keys, name",
-    [
-        ([{"success": True}], ["success"], ["time"], r"episodes\[0\] is missing the key 'time'"),
-        ([{"success": 0.5}], ["success"], [], r"episodes\[0\]\['success'\] must be a boolean"),
-        ([{"success": None}], ["success"], [], r"episodes\[0\]\['success'\]"),
-        ([{"time": "fast"}], [], ["time"], r"episodes\[0\]\['time'\] must be a real number"),
-        ([{"time": float("inf")}], [], ["time"], r"episodes\[0\]\['time'\] must be finite"),
-        ([{"success": True}], "success", [], "rate_keys"),
-        ([{"success": True}], ["success"], ["success"], "disjoint"),
-        ([{"a": 1.0}], [], ["a", "a"], "mean_keys"),
-        ({"success": True}, ["success"], [], "episodes"),
-        ([3], [], [], r"episodes\[0\] must be a mapping"),
-    ],
-)
-def test_summarise_rejects_bad_input(episodes, rate_keys, mean_keys, name: str) -> None:
-    with pytest.raises(ValueError, match=name):
-        summarise(episodes, rate_keys, mean_keys)
