@@ -37,38 +37,30 @@ COLLISION_MARGIN = 0.01
 REPO = Path(__file__).resolve().parents[1]
 
 
-def load_records(path: Path, setting: str, method: str, seed: int | None) -> list[dict[str, Any]]:
-    """Returns the episode records of one episodes.csv, labelled with the setting and method (policy kept as file)."""
+def load_records(path: Path, setting: str, method: str, seed: int | None) -> pd.DataFrame:
+    """Returns the episodes of one episodes.csv, labelled with the setting and method (the file's policy kept as file_policy)."""
     frame = pd.read_csv(path)
-    frame["file_policy"] = frame["policy"]
-    frame["policy"], frame["scenario"], frame["train_seed"] = method, setting, seed
-    records = frame.to_dict("records")
-    for record in records:
-        for key, value in record.items():
-            if isinstance(value, float) and np.isnan(value):
-                record[key] = None
-    return records
+    return frame.assign(file_policy=frame["policy"], policy=method, scenario=setting, train_seed=seed)
 
 
-def pooled_rows(out: Path, config: StudyConfig) -> tuple[list[dict[str, Any]], dict[tuple[str, str], list]]:
-    """Returns (one aggregate row per (setting, method) with results, {(setting, method): its records})."""
+def pooled_rows(out: Path, config: StudyConfig) -> list[dict[str, Any]]:
+    """Returns one aggregate row per (setting, method) with results, with its seeds, per-seed success and outcomes."""
     from nav_gym.reporting import aggregate
 
-    records: dict[tuple[str, str], list[dict[str, Any]]] = {}
-    for task in plan(config):
-        path = out / task.directory / "episodes.csv"
-        if (out / task.directory / "result.json").is_file() and path.is_file():
-            records.setdefault((task.setting, task.method), []).extend(
-                load_records(path, task.setting, task.method, task.seed))
-    rows = []
-    for (setting, method), group in records.items():
-        (row,) = aggregate(group)
-        row["seeds"] = sorted({r["train_seed"] for r in group}) if METHODS[method].learned else None
-        row["per_seed_success"] = ({str(s): float(np.mean([r["success"] for r in group if r["train_seed"] == s]))
-                                    for s in row["seeds"]} if row["seeds"] else None)
-        row["outcomes"] = pd.Series([r["outcome"] for r in group]).value_counts().sort_index().to_dict()
-        rows.append(row)
-    return rows, records
+    frames = [load_records(out / task.directory / "episodes.csv", task.setting, task.method, task.seed)
+              for task in plan(config) if (out / task.directory / "result.json").is_file()
+              and (out / task.directory / "episodes.csv").is_file()]
+    if not frames:
+        return []
+    episodes = pd.concat(frames, ignore_index=True)
+    rows = aggregate(episodes)
+    for row in rows:
+        group = episodes[(episodes["policy"] == row["policy"]) & (episodes["scenario"] == row["scenario"])]
+        per_seed = group.groupby("train_seed")["success"].mean() if METHODS[row["policy"]].learned else None
+        row["seeds"] = None if per_seed is None else [int(seed) for seed in per_seed.index]
+        row["per_seed_success"] = None if per_seed is None else {str(int(s)): float(v) for s, v in per_seed.items()}
+        row["outcomes"] = group["outcome"].value_counts().sort_index().to_dict()
+    return rows
 
 
 def mean_curve(out: Path, setting: str, method: str, seeds: Sequence[int]) -> tuple[np.ndarray, np.ndarray] | None:
@@ -171,7 +163,7 @@ def write_report(out: Path, config: StudyConfig, command: Sequence[str], failure
     import nav_gym
     from agents.study_curves import plot_learning_curves
 
-    rows, _ = pooled_rows(out, config)
+    rows = pooled_rows(out, config)
     by = {(r["scenario"], r["policy"]): r for r in rows}
     summary_records = []
     for setting in config.settings:
