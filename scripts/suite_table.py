@@ -8,43 +8,39 @@ without one are labelled with their version directory's name.
 
 from __future__ import annotations
 
-import csv
 import json
-import os
 import sys
 from pathlib import Path
 
+import pandas as pd
 
-def _rate(row: dict, key: str) -> str:
-    v, lo, hi = (float(row[f"{key}_rate{s}"]) * 100 for s in ("", "_low", "_high"))
-    return f"{v:.0f} [{lo:.0f}, {hi:.0f}]"
+from nav_gym.result_files import write_text_atomic
 
-
-def _env_id(run: Path, root: Path) -> str:
-    meta = run / "run.json"
-    return json.loads(meta.read_text())["env_id"] if meta.exists() else root.name
+HEADER = ("| env | robot | policy | scenario | n | success % | collision % | boundary % | joint limit % | time to goal s |\n"
+          "|---|---|---|---|---|---|---|---|---|---|\n")
 
 
-def main() -> None:
-    root = Path(sys.argv[1] if len(sys.argv) > 1 else "results/reference_suite/v1")
-    lines = ["| env | robot | policy | scenario | n | success % | collision % | boundary % | joint limit % | time to goal s |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+def _interval(row: pd.Series, column: str, scale: float, places: int) -> str:
+    value, low, high = (scale * row[f"{column}{suffix}"] for suffix in ("", "_low", "_high"))
+    return "-" if pd.isna(value) else f"{value:.{places}f} [{low:.{places}f}, {high:.{places}f}]"
+
+
+def table(root: Path) -> str:
+    """Returns the markdown table of every summary.csv under `root`/<robot>/<policy>/."""
+    lines = [HEADER]
     for summary in sorted(root.glob("*/*/summary.csv")):
-        env_id = _env_id(summary.parent, root)
-        with open(summary) as f:
-            for row in csv.DictReader(f):
-                ttg = row["time_to_goal_mean"]
-                ttg = (f"{float(ttg):.2f} [{float(row['time_to_goal_mean_low']):.2f}, "
-                       f"{float(row['time_to_goal_mean_high']):.2f}]") if ttg not in ("", "nan") else "-"
-                lines.append(f"| {env_id.rsplit('-', 1)[-1]} | {row['robot']} | {row['policy']} | {row['scenario']} | "
-                             f"{row['n']} | {_rate(row, 'success')} | {_rate(row, 'collision')} | "
-                             f"{_rate(row, 'boundary_violation')} | {_rate(row, 'joint_limit_violation')} | {ttg} |")
-    text = "\n".join(lines) + "\n"
-    tmp = root / "table.md.tmp"
-    tmp.write_text(text)
-    os.replace(tmp, root / "table.md")
-    print(text)
+        meta = summary.parent / "run.json"
+        env_id = json.loads(meta.read_text())["env_id"] if meta.exists() else root.name
+        for _, row in pd.read_csv(summary).iterrows():
+            rates = " | ".join(_interval(row, f"{key}_rate", 100.0, 0)
+                               for key in ("success", "collision", "boundary_violation", "joint_limit_violation"))
+            lines.append(f"| {env_id.rsplit('-', 1)[-1]} | {row['robot']} | {row['policy']} | {row['scenario']} | "
+                         f"{row['n']} | {rates} | {_interval(row, 'time_to_goal_mean', 1.0, 2)} |\n")
+    return "".join(lines)
 
 
 if __name__ == "__main__":
-    main()
+    root = Path(sys.argv[1] if len(sys.argv) > 1 else "results/reference_suite/v1")
+    text = table(root)
+    write_text_atomic(root / "table.md", text)
+    print(text)
