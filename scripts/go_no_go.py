@@ -75,16 +75,12 @@ def _evaluate(policy: str, out: Path, args: Args) -> dict:
     spec: str | PolicySpec = policy
     if Path(policy).exists():
         spec = PolicySpec(str(Path(policy).resolve().relative_to(args.run.resolve().parent)), "saved", policy)
-    records, _ = evaluate(spec, scenario=args.scenario, episodes=args.episodes, workers=args.workers,
-                          out_dir=out, video=False, plots=False, progress=False, overwrite=args.overwrite)
-    from nav_gym.statistics import wilson_interval
-
-    n = len(records)
-    out_rates = {}
-    for key in ("success", "collision"):
-        k = sum(bool(r[key]) for r in records)
-        out_rates[key] = {"rate": k / n, "interval": list(wilson_interval(k, n)), "count": k}
-    return {"episodes": n, **out_rates}
+    _, (row,) = evaluate(spec, scenario=args.scenario, episodes=args.episodes, workers=args.workers,
+                         out_dir=out, video=False, plots=False, progress=False, overwrite=args.overwrite)
+    n = row["n"]
+    return {"episodes": n, **{key: {"rate": row[f"{key}_rate"], "interval": [row[f"{key}_rate_low"],
+                                    row[f"{key}_rate_high"]], "count": round(n * row[f"{key}_rate"])}
+                              for key in ("success", "collision")}}
 
 
 def _plot(curve: list[dict], reference_success: float, path: Path, title: str) -> None:
@@ -112,6 +108,7 @@ def main(args: Args) -> int:
     import nav_gym
     from agents.periodic_evaluation import read_curve
     from agents.run_dir import CONFIG_NAME
+    from nav_gym.result_files import write_text_atomic
 
     args.out.mkdir(parents=True, exist_ok=True)
     config = json.loads((args.run / CONFIG_NAME).read_text())
@@ -154,9 +151,7 @@ def main(args: Args) -> int:
     text = json.dumps(summary, indent=2)
     for absolute in {str(args.run.resolve()), str(args.out.resolve())}:
         text = text.replace(absolute, Path(absolute).name)
-    tmp = args.out / "summary.tmp.json"
-    tmp.write_text(text + "\n")
-    os.replace(tmp, args.out / "summary.json")
+    write_text_atomic(args.out / "summary.json", text + "\n")
     for name, check in checks.items():
         print(f"{name}: {'passed' if check['passed'] else 'FAILED'} ({check['rule']})")
     print(f"reference: success {ref['success']['rate']:.2f}, collisions {ref['collision']['rate']:.2f}; "
