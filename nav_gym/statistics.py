@@ -68,7 +68,7 @@ def bootstrap_mean_interval(
     if data.size == 0 or not np.all(np.isfinite(data)):
         raise ValueError(f"values must be one or more finite numbers (only the defined ones), got {data!r}")
     mean = float(np.mean(data))
-    if data.size == 1 or np.all(data == data[0]):  # SciPy warns on a degenerate sample; every resample is v
+    if data.size == 1:  # SciPy needs two observations; every resample of one value is that value
         return mean, mean, mean
     result = stats.bootstrap(
         (data,), np.mean, n_resamples=n_resamples, confidence_level=confidence, method="percentile",
