@@ -22,7 +22,7 @@ from agents.study import METHODS, StudyConfig, Task, env_kwargs, is_done, plan, 
 from agents.study_tasks import KEPT_RUN_FILES, commit, execute
 from nav_gym.suites import SETTINGS
 
-__all__ = ["run_study", "estimate", "DEFAULT_TRAIN_STEPS_PER_SECOND", "DEFAULT_EVAL_SECONDS_PER_EPISODE"]
+__all__ = ["run_study", "estimate", "portable_command", "DEFAULT_TRAIN_STEPS_PER_SECOND", "DEFAULT_EVAL_SECONDS_PER_EPISODE"]
 
 DEFAULT_TRAIN_STEPS_PER_SECOND = 100.0
 """Env steps per second of a default residual SAC run on one core of the 2-core development machine
@@ -41,6 +41,20 @@ def _log(out: Path, event: dict[str, Any]) -> None:
     event = {"at": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"), **event}
     with open(out / "log.jsonl", "a", encoding="utf-8") as f:
         f.write(json.dumps(event) + "\n")
+
+
+def portable_command(command: Sequence[str], root: Path | None = None) -> list[str]:
+    """Returns `command` with every absolute path under `root` (default: the working directory)
+    written relative to it, so that committed logs and reports hold no path of the machine that
+    made them; other arguments are kept as given."""
+    root = Path.cwd() if root is None else Path(root)
+    portable = []
+    for arg in command:
+        path = Path(arg)
+        if path.is_absolute() and path.resolve().is_relative_to(root.resolve()):
+            arg = os.path.relpath(path.resolve(), root.resolve())
+        portable.append(arg)
+    return portable
 
 
 def _hours(seconds: float) -> str:
@@ -168,6 +182,7 @@ def run_study(config: StudyConfig, out: Path, *, command: Sequence[str], address
     from agents.study_adapter import check_train_argv
 
     out = Path(out)
+    command = portable_command(command)
     tasks = plan(config)
     for argv in {tuple(t.spec["train_argv"]) for t in tasks if t.seed is not None}:
         check_train_argv(list(argv))

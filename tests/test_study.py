@@ -241,3 +241,13 @@ def test_a_task_that_fails_once_succeeds_on_its_retry(ray_two_cpus, tmp_path):
     assert [(f["label"], f["attempt"], f["retried"]) for f in failures] == [("x", 1, True)]
     assert "OSError: the first attempt fails" in failures[0]["error"]
     assert os.path.exists(marker)
+
+
+def test_portable_command_writes_paths_under_the_root_relative_and_keeps_the_rest(tmp_path):
+    from agents.study_run import portable_command
+
+    inside = tmp_path / "results" / "comparison"
+    outside = Path("/elsewhere/study")
+    command = ["nav-gym-compare", "--out", str(inside), "--cpus", "2", "--address", str(outside)]
+    assert portable_command(command, root=tmp_path) == [
+        "nav-gym-compare", "--out", "results/comparison", "--cpus", "2", "--address", "/elsewhere/study"]
