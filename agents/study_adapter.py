@@ -6,8 +6,9 @@ fresh Ray worker process (``max_calls=1``), which already gives the isolation a 
 interpreter start and with train.py's exceptions reaching the task as exceptions.
 
 Evaluation uses the public functions of :mod:`nav_gym.evaluation`: ``evaluate`` for the held-out
-episodes (:func:`held_out_episodes`), ``open_runner`` + ``run_episode`` to render one episode, and ``PolicySpec`` to label a
-saved model with its path relative to the study folder (the ``policy`` column of episodes.csv).
+episodes (:func:`held_out_episodes`), ``open_runner`` + ``run_episode`` to render one episode, and
+``PolicySpec`` to label a saved model with its path relative to the study folder (the ``policy``
+column of episodes.csv).
 """
 
 from __future__ import annotations
@@ -103,7 +104,11 @@ def render_episode(policy: str, model: Path | None, scenario: str, robot: str, s
 
 
 def write_video(frames: list[np.ndarray], path: Path, fps: float) -> Path:
+<<<<<<< HEAD
     """Writes the frames as a video (:func:`nav_gym.reporting.write_video`); returns the path written."""
+=======
+    """Writes the frames as an MP4; returns the path written."""
+>>>>>>> main
     from nav_gym.reporting import write_video as write
 
     return write(frames, path, fps=fps)
