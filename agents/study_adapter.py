@@ -104,11 +104,7 @@ def render_episode(policy: str, model: Path | None, scenario: str, robot: str, s
 
 
 def write_video(frames: list[np.ndarray], path: Path, fps: float) -> Path:
-<<<<<<< HEAD
-    """Writes the frames as a video (:func:`nav_gym.reporting.write_video`); returns the path written."""
-=======
     """Writes the frames as an MP4; returns the path written."""
->>>>>>> main
     from nav_gym.reporting import write_video as write
 
     return write(frames, path, fps=fps)
