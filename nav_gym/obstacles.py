@@ -12,6 +12,8 @@ import dataclasses
 import numpy as np
 import pybullet as p
 
+from nav_gym.bullet_client import BulletClient
+
 __all__ = ["Obstacle", "sphere", "box", "create_obstacle_body", "create_obstacles_body", "distance_to_point"]
 
 _OBSTACLE_RGBA = (0.85, 0.35, 0.2, 1.0)
@@ -44,25 +46,24 @@ def box(center, half_extents, yaw: float = 0.0) -> Obstacle:
     return Obstacle("box", tuple(float(c) for c in center), tuple(float(h) for h in half_extents), float(yaw))
 
 
-def create_obstacle_body(obstacle: Obstacle, client: int, visual: bool = True) -> int:
+def create_obstacle_body(obstacle: Obstacle, client: BulletClient, visual: bool = True) -> int:
     """Returns the id of a static (mass 0) PyBullet body for ``obstacle`` in ``client``."""
     if obstacle.kind == "sphere":
-        shape = p.createCollisionShape(p.GEOM_SPHERE, radius=obstacle.size[0], physicsClientId=client)
-        vis = (p.createVisualShape(p.GEOM_SPHERE, radius=obstacle.size[0], rgbaColor=_OBSTACLE_RGBA,
-                                   physicsClientId=client) if visual else -1)
+        shape = client.createCollisionShape(p.GEOM_SPHERE, radius=obstacle.size[0])
+        vis = (client.createVisualShape(p.GEOM_SPHERE, radius=obstacle.size[0], rgbaColor=_OBSTACLE_RGBA)
+               if visual else -1)
     elif obstacle.kind == "box":
-        shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=list(obstacle.size), physicsClientId=client)
-        vis = (p.createVisualShape(p.GEOM_BOX, halfExtents=list(obstacle.size), rgbaColor=_OBSTACLE_RGBA,
-                                   physicsClientId=client) if visual else -1)
+        shape = client.createCollisionShape(p.GEOM_BOX, halfExtents=list(obstacle.size))
+        vis = (client.createVisualShape(p.GEOM_BOX, halfExtents=list(obstacle.size), rgbaColor=_OBSTACLE_RGBA)
+               if visual else -1)
     else:
         raise ValueError(f"obstacle kind must be 'sphere' or 'box', got {obstacle.kind!r}")
-    return p.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=shape, baseVisualShapeIndex=vis,
-                             basePosition=list(obstacle.center),
-                             baseOrientation=p.getQuaternionFromEuler([0.0, 0.0, obstacle.yaw]),
-                             physicsClientId=client)
+    return client.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=shape, baseVisualShapeIndex=vis,
+                                  basePosition=list(obstacle.center),
+                                  baseOrientation=p.getQuaternionFromEuler([0.0, 0.0, obstacle.yaw]))
 
 
-def create_obstacles_body(obstacles: list[Obstacle], client: int) -> int:
+def create_obstacles_body(obstacles: list[Obstacle], client: BulletClient) -> int:
     """Returns the id of one static PyBullet body holding every obstacle as a collision shape of its
     own (fixed links of an empty base at the origin, no visual shapes): one ``createMultiBody`` call,
     about 1 ms, instead of one per obstacle. Each link sits at its obstacle's exact pose (the base
@@ -70,20 +71,19 @@ def create_obstacles_body(obstacles: list[Obstacle], client: int) -> int:
     shapes = []
     for ob in obstacles:
         if ob.kind == "sphere":
-            shapes.append(p.createCollisionShape(p.GEOM_SPHERE, radius=ob.size[0], physicsClientId=client))
+            shapes.append(client.createCollisionShape(p.GEOM_SPHERE, radius=ob.size[0]))
         elif ob.kind == "box":
-            shapes.append(p.createCollisionShape(p.GEOM_BOX, halfExtents=list(ob.size), physicsClientId=client))
+            shapes.append(client.createCollisionShape(p.GEOM_BOX, halfExtents=list(ob.size)))
         else:
             raise ValueError(f"obstacle kind must be 'sphere' or 'box', got {ob.kind!r}")
     k = len(obstacles)
-    return p.createMultiBody(
+    return client.createMultiBody(
         baseMass=0.0, baseCollisionShapeIndex=-1, baseVisualShapeIndex=-1, basePosition=[0.0, 0.0, 0.0],
         linkMasses=[0.0] * k, linkCollisionShapeIndices=shapes, linkVisualShapeIndices=[-1] * k,
         linkPositions=[list(ob.center) for ob in obstacles],
         linkOrientations=[p.getQuaternionFromEuler([0.0, 0.0, ob.yaw]) for ob in obstacles],
         linkInertialFramePositions=[[0.0, 0.0, 0.0]] * k, linkInertialFrameOrientations=[[0.0, 0.0, 0.0, 1.0]] * k,
-        linkParentIndices=[0] * k, linkJointTypes=[p.JOINT_FIXED] * k, linkJointAxis=[[0.0, 0.0, 1.0]] * k,
-        physicsClientId=client)
+        linkParentIndices=[0] * k, linkJointTypes=[p.JOINT_FIXED] * k, linkJointAxis=[[0.0, 0.0, 1.0]] * k)
 
 
 def distance_to_point(obstacles: list[Obstacle], points: np.ndarray) -> np.ndarray:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 import pybullet as p
+from nav_gym.bullet_client import BulletClient
 
 from nav_gym.obstacles import Obstacle, create_obstacles_body
 from nav_gym.sim import MAX_SHAPES_BEFORE_REBUILD
@@ -38,7 +39,7 @@ class RaySensors:
         self.range_max = float(range_max)
         self.noise_std = float(noise_std)
         self.dropout = float(dropout)
-        self.client = p.connect(p.DIRECT)
+        self.client = BulletClient(p.DIRECT)
         self.obstacle_ids: list[int] = []
         self._shapes_created = 0
         self._bounds = np.zeros((0, 4))  # per obstacle: bounding-sphere centre and radius
@@ -49,11 +50,11 @@ class RaySensors:
         body is cheaper than ``resetSimulation``, which is done only to free the shapes, as in
         ``nav_gym.sim``)."""
         if self._shapes_created >= MAX_SHAPES_BEFORE_REBUILD:
-            p.resetSimulation(physicsClientId=self.client)
+            self.client.resetSimulation()
             self._shapes_created = 0
         else:
             for body in reversed(self.obstacle_ids):
-                p.removeBody(body, physicsClientId=self.client)
+                self.client.removeBody(body)
         self.obstacle_ids = [create_obstacles_body(obstacles, self.client)] if obstacles else []
         self._shapes_created += len(obstacles)
         self._bounds = np.array([[*ob.center, ob.size[0] if ob.kind == "sphere" else float(np.linalg.norm(ob.size))]
@@ -73,8 +74,7 @@ class RaySensors:
         for lo in range(0, len(cast), MAX_RAYS_PER_BATCH):
             chosen = cast[lo:lo + MAX_RAYS_PER_BATCH]
             ray_from = starts[chosen]
-            results = p.rayTestBatch(ray_from.tolist(), (ray_from + segments[chosen]).tolist(), numThreads=1,
-                                     physicsClientId=self.client)
+            results = self.client.rayTestBatch(ray_from.tolist(), (ray_from + segments[chosen]).tolist(), numThreads=1)
             fractions[chosen] = [r[2] if r[0] >= 0 else 1.0 for r in results]
         return fractions.reshape(shape)
 
@@ -113,5 +113,5 @@ class RaySensors:
     def close(self) -> None:
         """Disconnects the sensing world; safe to call more than once."""
         if not self._closed:
-            p.disconnect(physicsClientId=self.client)
+            self.client.disconnect()
             self._closed = True

@@ -1,7 +1,8 @@
 """The PyBullet physics world: one DIRECT client per environment, torque-controlled arm.
 
 Ground truth lives here (contacts, clearance, the randomised dynamics); it feeds the metrics in
-``info`` and is never part of an observation. Every PyBullet call names its client.
+``info`` and is never part of an observation. Every PyBullet call goes through the
+world's client (``nav_gym.bullet_client``).
 
 The world is built (``resetSimulation``, load the URDF: 30 ms for the iiwa, 90 ms for the Panda)
 and saved (``saveState``). A later episode removes the obstacles (last created first, so that
@@ -19,6 +20,7 @@ import dataclasses
 import numba
 import numpy as np
 import pybullet as p
+from nav_gym.bullet_client import BulletClient
 
 from nav_gym.obstacles import Obstacle, create_obstacle_body
 from nav_gym.robots import RobotDescription
@@ -100,7 +102,7 @@ class Simulation:
         self.physics_dt = float(physics_dt)
         self.armature = float(armature)
         self.gravity = gravity
-        self.client = p.connect(p.GUI if gui else p.DIRECT)
+        self.client = BulletClient(p.GUI if gui else p.DIRECT)
         self.robot_id = -1
         self.obstacle_ids: list[int] = []
         self._joints = list(robot.arm_joints)
@@ -126,27 +128,24 @@ class Simulation:
         The first call builds the world and saves it; later calls restore the saved state."""
         if self._world_state >= 0 and self._shapes_created < MAX_SHAPES_BEFORE_REBUILD:
             self.remove_obstacles()
-            p.restoreState(stateId=self._world_state, physicsClientId=self.client)
+            self.client.restoreState(stateId=self._world_state)
             self._set_inertia(np.ones(self._n), np.ones(self._n), damping=self._nominal_damping)
             self._set_friction(np.zeros(self._n))
             self.add_obstacles(obstacles)
             return
         self._rebuild()
-        self._world_state = p.saveState(physicsClientId=self.client)
+        self._world_state = self.client.saveState()
         self.add_obstacles(obstacles)
 
     def _rebuild(self) -> None:
         """Builds the world from scratch: robot at its zero pose, motors off, no obstacles."""
         c = self.client
-        p.resetSimulation(physicsClientId=c)
-        p.setPhysicsEngineParameter(fixedTimeStep=self.physics_dt, deterministicOverlappingPairs=1,
-                                    physicsClientId=c)
-        p.setGravity(0.0, 0.0, self.gravity, physicsClientId=c)
-        self.robot_id = p.loadURDF(str(self.robot.urdf_path), useFixedBase=True,
-                                   flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_ENABLE_CACHED_GRAPHICS_SHAPES,
-                                   physicsClientId=c)
-        infos = [p.getJointInfo(self.robot_id, j, physicsClientId=c)
-                 for j in range(p.getNumJoints(self.robot_id, physicsClientId=c))]
+        c.resetSimulation()
+        c.setPhysicsEngineParameter(fixedTimeStep=self.physics_dt, deterministicOverlappingPairs=1)
+        c.setGravity(0.0, 0.0, self.gravity)
+        self.robot_id = c.loadURDF(str(self.robot.urdf_path), useFixedBase=True,
+                                   flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_ENABLE_CACHED_GRAPHICS_SHAPES)
+        infos = [c.getJointInfo(self.robot_id, j) for j in range(c.getNumJoints(self.robot_id))]
         self.ee_link_index = [i[12].decode() for i in infos].index(self.robot.ee_link)
         # Links carried by each arm joint (its child link and every descendant), for gravity_torque.
         self._all_links = list(range(len(infos)))
@@ -163,14 +162,13 @@ class Simulation:
             return links
 
         self._carried = [np.array(carried_by(j)) for j in self._joints]
-        self._link_mass = np.array([p.getDynamicsInfo(self.robot_id, j, physicsClientId=c)[0] for j in self._all_links])
+        self._link_mass = np.array([c.getDynamicsInfo(self.robot_id, j)[0] for j in self._all_links])
         for joint, position in self.robot.held_joints:
-            p.resetJointState(self.robot_id, joint, position, physicsClientId=c)
-            p.setJointMotorControl2(self.robot_id, joint, p.POSITION_CONTROL, targetPosition=position,
-                                    force=50.0, physicsClientId=c)
+            c.resetJointState(self.robot_id, joint, position)
+            c.setJointMotorControl2(self.robot_id, joint, p.POSITION_CONTROL, targetPosition=position, force=50.0)
         self._set_friction(np.zeros(self._n))
         if self._nominal_mass is None:
-            info = [p.getDynamicsInfo(self.robot_id, j, physicsClientId=c) for j in self._joints]
+            info = [c.getDynamicsInfo(self.robot_id, j) for j in self._joints]
             self._nominal_mass = np.array([i[0] for i in info])
             self._nominal_inertia = np.array([i[2] for i in info])
             self._nominal_damping = np.array([infos[j][6] for j in self._joints])
@@ -180,27 +178,27 @@ class Simulation:
         self._obstacle_boxes = np.zeros((0, 2, 3))
         self._shapes_created = 0
         self._collision_links = [-1] + [link for link in self._all_links
-                                        if p.getCollisionShapeData(self.robot_id, link, physicsClientId=c)]
+                                        if c.getCollisionShapeData(self.robot_id, link)]
 
     def add_obstacles(self, obstacles: list[Obstacle]) -> None:
         """Adds static obstacle bodies to the world."""
         bodies = [create_obstacle_body(ob, self.client, visual=self.visual) for ob in obstacles]
         self.obstacle_ids += bodies
         self._shapes_created += len(obstacles)
-        boxes = [p.getAABB(body, -1, physicsClientId=self.client) for body in bodies]
+        boxes = [self.client.getAABB(body, -1) for body in bodies]
         self._obstacle_boxes = np.concatenate([self._obstacle_boxes, np.array(boxes).reshape(-1, 2, 3)])
 
     def remove_obstacles(self) -> None:
         """Removes every obstacle body from the world, the last created first."""
         for body in reversed(self.obstacle_ids):
-            p.removeBody(body, physicsClientId=self.client)
+            self.client.removeBody(body)
         self.obstacle_ids = []
         self._obstacle_boxes = np.zeros((0, 2, 3))
 
     def close(self) -> None:
         """Disconnects the client; safe to call more than once."""
         if not self._closed:
-            p.disconnect(physicsClientId=self.client)
+            self.client.disconnect()
             self._closed = True
 
     # ----------------------------------------------------------------- dynamics
@@ -219,9 +217,8 @@ class Simulation:
             self._friction = friction.copy()
             self._friction_speed = np.maximum(SMOOTH_FRICTION_SPEED, friction * self.physics_dt / self.armature)
             self._smooth_friction = bool(np.any(friction > 0.0))
-        p.setJointMotorControlArray(self.robot_id, self._joints, p.VELOCITY_CONTROL,
-                                    targetVelocities=[0.0] * self._n, forces=list(map(float, motor_force)),
-                                    physicsClientId=self.client)
+        self.client.setJointMotorControlArray(self.robot_id, self._joints, p.VELOCITY_CONTROL,
+                                              targetVelocities=[0.0] * self._n, forces=list(map(float, motor_force)))
 
     def nominal_masses(self) -> np.ndarray:
         """Returns the URDF masses of the arm links (kg), shape (n,)."""
@@ -250,9 +247,8 @@ class Simulation:
         for k, j in enumerate(self._joints):
             extra = {} if damping is None else {"jointDamping": float(damping[k])}
             self._link_mass[j] = self._nominal_mass[k] * mass_scale[k]
-            p.changeDynamics(self.robot_id, j, mass=float(self._nominal_mass[k] * mass_scale[k]),
-                             localInertiaDiagonal=self._link_inertia(k, inertia_scale[k]),
-                             physicsClientId=self.client, **extra)
+            self.client.changeDynamics(self.robot_id, j, mass=float(self._nominal_mass[k] * mass_scale[k]),
+                                       localInertiaDiagonal=self._link_inertia(k, inertia_scale[k]), **extra)
 
     def apply_dynamics(self, params: DynamicsParameters) -> None:
         """Applies one draw of masses, inertias, damping, friction and payload to the arm."""
@@ -262,14 +258,14 @@ class Simulation:
             if k == self._n - 1:  # the payload rides on the last arm link, at its centre of mass
                 mass += params.payload_mass
             self._link_mass[j] = mass
-            p.changeDynamics(self.robot_id, j, mass=float(mass),
+            c.changeDynamics(self.robot_id, j, mass=float(mass),
                              localInertiaDiagonal=self._link_inertia(k, params.inertia_scale[k]),
-                             jointDamping=float(params.joint_damping[k]), physicsClientId=c)
+                             jointDamping=float(params.joint_damping[k]))
         self._set_friction(params.joint_friction)
 
     def link_masses(self) -> np.ndarray:
         """Returns the current masses of the arm links as PyBullet reports them (kg)."""
-        return np.array([p.getDynamicsInfo(self.robot_id, j, physicsClientId=self.client)[0]
+        return np.array([self.client.getDynamicsInfo(self.robot_id, j)[0]
                          for j in self._joints])
 
     # ----------------------------------------------------------------- state and stepping
@@ -277,11 +273,11 @@ class Simulation:
         """Teleports the arm to q (and dq, default zero)."""
         dq = np.zeros(self._n) if dq is None else dq
         for k, j in enumerate(self._joints):
-            p.resetJointState(self.robot_id, j, float(q[k]), float(dq[k]), physicsClientId=self.client)
+            self.client.resetJointState(self.robot_id, j, float(q[k]), float(dq[k]))
 
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Returns (q, dq) of the arm joints."""
-        q, dq, _, _ = zip(*p.getJointStates(self.robot_id, self._joints, physicsClientId=self.client))
+        q, dq, _, _ = zip(*self.client.getJointStates(self.robot_id, self._joints))
         return np.array(q), np.array(dq)
 
     def step(self, tau: np.ndarray, dq: np.ndarray | None = None) -> None:
@@ -292,9 +288,8 @@ class Simulation:
             if dq is None:
                 dq = self.joint_state()[1]
             tau = _with_smooth_friction(tau, dq, self._friction, self._friction_speed)
-        p.setJointMotorControlArray(self.robot_id, self._joints, p.TORQUE_CONTROL, forces=tau.tolist(),
-                                    physicsClientId=self.client)
-        p.stepSimulation(physicsClientId=self.client)
+        self.client.setJointMotorControlArray(self.robot_id, self._joints, p.TORQUE_CONTROL, forces=tau.tolist())
+        self.client.stepSimulation()
 
     def gravity_torque(self) -> np.ndarray:
         """Returns the arm's joint torques (N m) that hold it still against gravity at its current
@@ -307,8 +302,7 @@ class Simulation:
         of the body's masses at its first call and ignores later ``changeDynamics``, which would
         make the result depend on the episodes before.
         """
-        states = p.getLinkStates(self.robot_id, self._all_links, computeForwardKinematics=1,
-                                 physicsClientId=self.client)
+        states = self.client.getLinkStates(self.robot_id, self._all_links, computeForwardKinematics=1)
         com = np.array([st[0] for st in states])
         weight = self._link_mass[:, None] * np.array([0.0, 0.0, self.gravity])
         tau = np.empty(self._n)
@@ -323,7 +317,7 @@ class Simulation:
     # ----------------------------------------------------------------- ground truth
     def in_contact(self) -> bool:
         """Returns True when the arm touches any obstacle (PyBullet contact points)."""
-        return len(p.getContactPoints(bodyA=self.robot_id, physicsClientId=self.client)) > 0
+        return len(self.client.getContactPoints(bodyA=self.robot_id)) > 0
 
     def min_clearance(self, max_distance: float) -> float:
         """Returns the true minimum distance (m) between the arm and the obstacles, capped at
@@ -338,7 +332,7 @@ class Simulation:
         c = self.client
         if not self.obstacle_ids:
             return float(max_distance)
-        arm = np.array([p.getAABB(self.robot_id, link, physicsClientId=c) for link in self._collision_links])
+        arm = np.array([c.getAABB(self.robot_id, link) for link in self._collision_links])
         gaps = np.maximum(np.maximum(self._obstacle_boxes[:, None, 0] - arm[None, :, 1],
                                      arm[None, :, 0] - self._obstacle_boxes[:, None, 1]), 0.0)
         bounds = np.sqrt((gaps * gaps).sum(axis=2)) - _BOX_SLACK  # per (obstacle, link)
@@ -349,7 +343,7 @@ class Simulation:
             if bounds[pair] >= best:
                 break
             ob, link = divmod(int(pair), n_links)
-            for point in p.getClosestPoints(self.robot_id, self.obstacle_ids[ob], max_distance,
-                                            linkIndexA=self._collision_links[link], physicsClientId=c):
+            for point in c.getClosestPoints(self.robot_id, self.obstacle_ids[ob], max_distance,
+                                            linkIndexA=self._collision_links[link]):
                 best = min(best, point[8])
         return float(best)

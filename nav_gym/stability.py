@@ -63,23 +63,22 @@ def nominal_mass_matrices(robot_name: str, armature: float = 0.0) -> np.ndarray:
     """Returns M_nominal(q) of ``robot_name`` at N_SAMPLES seeded configurations, shape (N_SAMPLES, n, n),
     with ``armature`` on every arm joint as the simulation carries it (:func:`nav_gym.sim.with_armature`)."""
     import pybullet as p
+    from nav_gym.bullet_client import BulletClient
 
     from nav_gym.sim import with_armature
 
     robot = get_robot(robot_name)
     n = robot.n_joints
-    client = p.connect(p.DIRECT)
+    client = BulletClient(p.DIRECT)
     try:
-        body = p.loadURDF(str(robot.urdf_path), useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE,
-                          physicsClientId=client)
-        movable = [j for j in range(p.getNumJoints(body, physicsClientId=client))
-                   if p.getJointInfo(body, j, physicsClientId=client)[2] != p.JOINT_FIXED]
+        body = client.loadURDF(str(robot.urdf_path), useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE)
+        movable = [j for j in range(client.getNumJoints(body))
+                   if client.getJointInfo(body, j)[2] != p.JOINT_FIXED]
         if armature > 0.0:
             for j in robot.arm_joints:
-                inertia = p.getDynamicsInfo(body, j, physicsClientId=client)[2]
-                p.changeDynamics(body, j, localInertiaDiagonal=list(with_armature(inertia, armature)),
-                                 physicsClientId=client)
-        limits = np.array([p.getJointInfo(body, j, physicsClientId=client)[8:10] for j in robot.arm_joints])
+                inertia = client.getDynamicsInfo(body, j)[2]
+                client.changeDynamics(body, j, localInertiaDiagonal=list(with_armature(inertia, armature)))
+        limits = np.array([client.getJointInfo(body, j)[8:10] for j in robot.arm_joints])
         lower, upper = limits[:, 0] + 0.05, limits[:, 1] - 0.05
         held = dict(robot.held_joints)
         rng = np.random.default_rng(0)
@@ -90,9 +89,9 @@ def nominal_mass_matrices(robot_name: str, armature: float = 0.0) -> np.ndarray:
                 q[1::2] = np.clip(rng.normal(0.0, 0.05, len(q[1::2])), lower[1::2], upper[1::2])
             positions = dict(zip(robot.arm_joints, q))
             dofs = [float(positions.get(j, held.get(j, 0.0))) for j in movable]
-            out[k] = np.asarray(p.calculateMassMatrix(body, dofs, physicsClientId=client))[:n, :n]
+            out[k] = np.asarray(client.calculateMassMatrix(body, dofs))[:n, :n]
     finally:
-        p.disconnect(physicsClientId=client)
+        client.disconnect()
     return out
 
 

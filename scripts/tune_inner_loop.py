@@ -42,7 +42,6 @@ import dataclasses
 import timeit
 
 import numpy as np
-import pybullet as p
 import scipy.linalg
 
 from nav_gym.actuation import PDController, RiseController, TrajectoryGenerator
@@ -89,7 +88,7 @@ def random_dynamics(robot: RobotDescription, rng: np.random.Generator, env_range
 
 def joint_limits(sim: Simulation, robot: RobotDescription) -> tuple[np.ndarray, np.ndarray]:
     """Returns the URDF lower and upper position limits of the arm joints (rad)."""
-    info = [p.getJointInfo(sim.robot_id, j, physicsClientId=sim.client) for j in robot.arm_joints]
+    info = [sim.client.getJointInfo(sim.robot_id, j) for j in robot.arm_joints]
     return np.array([i[8] for i in info]), np.array([i[9] for i in info])
 
 
@@ -127,8 +126,7 @@ def margin(sim: Simulation, robot: RobotDescription, gain: np.ndarray, n_samples
         q = rng.uniform(lower + 0.05, upper - 0.05)
         if k % 2:
             q[1::2] = np.clip(rng.normal(0.0, 0.05, len(q[1::2])), lower[1::2] + 0.05, upper[1::2] - 0.05)
-        mass = np.array(p.calculateMassMatrix(sim.robot_id, _all_dofs(robot, q),
-                                              physicsClientId=sim.client))[:n, :n]
+        mass = np.array(sim.client.calculateMassMatrix(sim.robot_id, _all_dofs(robot, q)))[:n, :n]
         value = PHYSICS_DT * scipy.linalg.eigh(d, mass, eigvals_only=True)[-1]
         if value > worst:
             worst, worst_q = float(value), q
@@ -195,9 +193,8 @@ def gen_feasibility(sim: Simulation, robot: RobotDescription) -> np.ndarray:
         if k % int(round(CONTROL_DT / PHYSICS_DT)) == 0:
             w = GEN_FRACTION * vmax * np.sign(np.sin(np.pi * (t + CONTROL_DT) + phase))
         generator.step(w)
-        tau = p.calculateInverseDynamics(sim.robot_id, _all_dofs(robot, generator.q_d),
-                                         generator.dq_d.tolist() + zeros, generator.ddq_d.tolist() + zeros,
-                                         physicsClientId=sim.client)
+        tau = sim.client.calculateInverseDynamics(sim.robot_id, _all_dofs(robot, generator.q_d),
+                                                  generator.dq_d.tolist() + zeros, generator.ddq_d.tolist() + zeros)
         peak = np.maximum(peak, np.abs(tau[:n]))
     return peak
 

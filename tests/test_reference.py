@@ -16,7 +16,6 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-import pybullet as p
 import pytest
 
 import nav_gym
@@ -135,7 +134,7 @@ def test_rebuilt_hit_points_equal_simulator_ray_hits(env, sensed) -> None:
     state = u.kinematic_model.evaluate(q)
     origins = np.broadcast_to(state.x_points[:, None, :], state.ray_directions.shape).reshape(-1, 3)
     ends = origins + u.config.sensor_range_max * state.ray_directions.reshape(-1, 3)
-    results = p.rayTestBatch(origins.tolist(), ends.tolist(), physicsClientId=u.sensors.client)
+    results = u.sensors.client.rayTestBatch(origins.tolist(), ends.tolist())
     hits = np.array([r[3] for r in results if r[0] >= 0])
     hit_mask = np.array([r[0] >= 0 for r in results])
 
@@ -301,9 +300,9 @@ def test_policy_depends_only_on_the_observation(env, sensed) -> None:
     # Move the true obstacle in both worlds, and then start an entirely different episode.
     u = env.unwrapped
     (body,) = u.sensors.obstacle_ids
-    p.resetBasePositionAndOrientation(body, [0.0, 0.0, 3.0], [0, 0, 0, 1], physicsClientId=u.sensors.client)
+    u.sensors.client.resetBasePositionAndOrientation(body, [0.0, 0.0, 3.0], [0, 0, 0, 1])
     for ob in u.sim.obstacle_ids:
-        p.resetBasePositionAndOrientation(ob, [0.0, 0.0, 3.0], [0, 0, 0, 1], physicsClientId=u.sim.client)
+        u.sim.client.resetBasePositionAndOrientation(ob, [0.0, 0.0, 3.0], [0, 0, 0, 1])
     after_move, _ = policy.predict(copy.deepcopy(frozen))
     env.reset(seed=99)
     after_reset, _ = policy.predict(copy.deepcopy(frozen))

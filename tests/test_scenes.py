@@ -1,7 +1,6 @@
 """Scenario generators: the published protocol's ranges, feasibility at the start, determinism."""
 
 import numpy as np
-import pybullet as p
 import pytest
 
 from nav_gym.config import EnvConfig
@@ -49,7 +48,7 @@ def test_every_scene_is_feasible_at_the_start(env, scenario):
             assert env.sim.min_clearance(0.1) > 0.0
             env.sim.reset_joints(scene.q_start)
             assert env.sim.min_clearance(0.3) >= START_CLEARANCE
-            assert not p.getContactPoints(bodyA=env.sim.robot_id, physicsClientId=env.sim.client)
+            assert not env.sim.client.getContactPoints(bodyA=env.sim.robot_id)
 
 
 def test_sparse_follows_the_published_protocol(env):

@@ -139,11 +139,11 @@ def test_gravity_torque_matches_inverse_dynamics_of_a_fresh_world(robot):
         fresh.apply_dynamics(params)
         fresh.reset_joints(q)
         used.reset_joints(q)
-        movable = [j for j in range(p.getNumJoints(fresh.robot_id, physicsClientId=fresh.client))
-                   if p.getJointInfo(fresh.robot_id, j, physicsClientId=fresh.client)[2] != p.JOINT_FIXED]
-        positions = [s[0] for s in p.getJointStates(fresh.robot_id, movable, physicsClientId=fresh.client)]
+        movable = [j for j in range(fresh.client.getNumJoints(fresh.robot_id))
+                   if fresh.client.getJointInfo(fresh.robot_id, j)[2] != p.JOINT_FIXED]
+        positions = [s[0] for s in fresh.client.getJointStates(fresh.robot_id, movable)]
         zeros = [0.0] * len(movable)
-        expected = p.calculateInverseDynamics(fresh.robot_id, positions, zeros, zeros, physicsClientId=fresh.client)[:7]
+        expected = fresh.client.calculateInverseDynamics(fresh.robot_id, positions, zeros, zeros)[:7]
         np.testing.assert_allclose(used.gravity_torque(), expected, atol=1e-5)
         assert np.abs(expected).max() > 5.0
         fresh.close()
@@ -158,7 +158,7 @@ def test_armature_adds_to_each_joints_own_inertia(robot):
     for armature in (0.0, 0.1):
         sim = Simulation(desc, 2e-3, armature=armature)
         sim.build([])
-        diagonals.append(np.diag(np.array(p.calculateMassMatrix(sim.robot_id, q, physicsClientId=sim.client)))[:7])
+        diagonals.append(np.diag(np.array(sim.client.calculateMassMatrix(sim.robot_id, q)))[:7])
         sim.close()
     added = diagonals[1] - diagonals[0]
     assert added[-1] == pytest.approx(0.1, abs=1e-9)  # the last joint carries only its own rotor
@@ -177,8 +177,8 @@ def test_ray_pruning_reads_what_casting_every_ray_reads():
         pruned = sensors.cast(origins, directions)
         starts = np.broadcast_to(origins, directions.shape).reshape(-1, 3)
         ends = starts + 0.35 * directions.reshape(-1, 3)
-        every = np.array([r[2] if r[0] >= 0 else 1.0 for r in p.rayTestBatch(
-            starts.tolist(), ends.tolist(), numThreads=1, physicsClientId=sensors.client)])
+        every = np.array([r[2] if r[0] >= 0 else 1.0 for r in sensors.client.rayTestBatch(
+            starts.tolist(), ends.tolist(), numThreads=1)])
         assert pruned.ravel().tobytes() == every.tobytes()
         assert 50 < np.count_nonzero(every < 1.0) < every.size // 2
     finally:
@@ -196,7 +196,7 @@ def test_clearance_pruning_gives_the_minimum_over_every_pair(make_env):
                         u.kinematic_model.joint_upper)
             u.sim.reset_joints(q)
             every = [pt[8] for ob in u.sim.obstacle_ids
-                     for pt in p.getClosestPoints(u.sim.robot_id, ob, 0.5, physicsClientId=u.sim.client)]
+                     for pt in u.sim.client.getClosestPoints(u.sim.robot_id, ob, 0.5)]
             assert u.sim.min_clearance(0.5) == (min(every + [0.5]))
 
 
