@@ -8,7 +8,14 @@ least-squares IK finds a configuration within the joint limits that puts the end
 the goal with the arm clear of every obstacle (``q_goal`` in the scene is that witness; it is
 not given to policies).
 
-Scenarios:
+Scenarios are registered by name in ``SCENARIOS``, the one mapping that ``EnvConfig`` validates
+``scenario`` against and :func:`sample_scene` draws from (``tests/test_scenes.py`` iterates over it).
+A new scenario is one generator function decorated with ``@scenario("name")`` (in this file, or in
+any module imported before the environment is made; ``docs/extending.md``). A generator receives
+the :class:`SceneContext`, the episode's rng and the drawn start q(0), and returns (obstacles, goal)
+or (obstacles, None) to reject the draw; :func:`sample_scene` checks every feasibility condition
+below, so a generator need not. The built-in ones, in their registration order (the order of
+"all" in evaluations and reports):
 
 * ``empty``: no obstacles (the paper's Theorem 1 case).
 * ``sparse``: RMP2's PyBullet protocol: 3 spheres of radius 0.05-0.10 m; obstacle centres and
@@ -26,15 +33,20 @@ Scenarios:
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from nav_gym.config import EnvConfig
-from nav_gym.kinematics import KinematicModel
 from nav_gym.obstacles import Obstacle, box, distance_to_point, sphere
-from nav_gym.sim import Simulation
 
-__all__ = ["Scene", "sample_scene", "TORUS_MAJOR_RADIUS", "TORUS_MINOR_RADIUS", "START_CLEARANCE"]
+if TYPE_CHECKING:  # config reads SCENARIOS from here, so this module must not import it
+    from nav_gym.config import EnvConfig
+    from nav_gym.kinematics import KinematicModel
+    from nav_gym.sim import Simulation
+
+__all__ = ["Scene", "SceneContext", "SCENARIOS", "scenario", "sample_scene", "TORUS_MAJOR_RADIUS",
+           "TORUS_MINOR_RADIUS", "START_CLEARANCE"]
 
 TORUS_MAJOR_RADIUS = 0.5
 TORUS_MINOR_RADIUS = 0.3
@@ -56,15 +68,16 @@ class Scene:
     q_goal: np.ndarray
 
 
-class _Context:
-    """What the generators share: config, kinematic model, torus centre and the simulator."""
+class SceneContext:
+    """What the generators share: config, kinematic model, the simulator, and the torus centre (the
+    workspace centre x_w of (6), by default the shoulder)."""
 
     def __init__(self, config: EnvConfig, kinematics: KinematicModel, sim: Simulation,
-                 shoulder: np.ndarray) -> None:
+                 workspace_center: np.ndarray) -> None:
         self.config = config
         self.kinematics = kinematics
         self.sim = sim
-        self.torus_center = shoulder
+        self.torus_center = workspace_center
         self.home = np.asarray(kinematics.robot.home, dtype=np.float64)
 
     def sample_start(self, rng: np.random.Generator, base_yaw: float | None = None) -> np.ndarray:
@@ -103,20 +116,41 @@ class _Context:
         return None
 
 
-def _empty(ctx: _Context, rng: np.random.Generator, q_start: np.ndarray) -> tuple[list[Obstacle], np.ndarray | None]:
-    return [], _goal_in_torus(ctx, rng, q_start)
+    def goal_in_torus(self, rng: np.random.Generator, q_start: np.ndarray) -> np.ndarray | None:
+        """Returns the first of 32 half-torus points at least ``MIN_GOAL_DISTANCE`` from x_e at q(0), or None."""
+        x_start = self.kinematics.end_effector(q_start)
+        for goal in self.sample_torus(rng, 32):
+            if np.linalg.norm(goal - x_start) >= MIN_GOAL_DISTANCE:
+                return goal
+        return None
 
 
-def _goal_in_torus(ctx: _Context, rng: np.random.Generator, q_start: np.ndarray) -> np.ndarray | None:
-    x_start = ctx.kinematics.end_effector(q_start)
-    for goal in ctx.sample_torus(rng, 32):
-        if np.linalg.norm(goal - x_start) >= MIN_GOAL_DISTANCE:
-            return goal
-    return None
+Generator = Callable[[SceneContext, np.random.Generator, np.ndarray], tuple[list[Obstacle], "np.ndarray | None"]]
+"""A scenario: (context, rng, q(0)) -> (obstacles, goal x*, or None to reject the draw)."""
+
+SCENARIOS: dict[str, Generator] = {}
+"""Scenario name -> generator, in registration order: the one registry of scenarios."""
 
 
-def _sparse(ctx: _Context, rng: np.random.Generator, q_start: np.ndarray) -> tuple[list[Obstacle], np.ndarray | None]:
-    goal = _goal_in_torus(ctx, rng, q_start)
+def scenario(name: str) -> Callable[[Generator], Generator]:
+    """Returns a decorator that registers a generator as scenario ``name`` (ValueError if taken)."""
+    def register(generate: Generator) -> Generator:
+        if not isinstance(name, str) or not name or name in SCENARIOS:
+            raise ValueError(f"scenario name must be a new non-empty string, got {name!r} "
+                             f"(registered: {list(SCENARIOS)})")
+        SCENARIOS[name] = generate
+        return generate
+    return register
+
+
+@scenario("empty")
+def _empty(ctx: SceneContext, rng: np.random.Generator, q_start: np.ndarray) -> tuple[list[Obstacle], np.ndarray | None]:
+    return [], ctx.goal_in_torus(rng, q_start)
+
+
+@scenario("sparse")
+def _sparse(ctx: SceneContext, rng: np.random.Generator, q_start: np.ndarray) -> tuple[list[Obstacle], np.ndarray | None]:
+    goal = ctx.goal_in_torus(rng, q_start)
     centres = ctx.sample_torus(rng, 3)
     radii = rng.uniform(0.05, 0.10, size=3)
     return [sphere(c, r) for c, r in zip(centres, radii)], goal
@@ -128,8 +162,9 @@ def _random_primitive(rng: np.random.Generator, centre: np.ndarray) -> Obstacle:
     return box(centre, rng.uniform(0.03, 0.07, size=3), yaw=rng.uniform(-np.pi, np.pi))
 
 
-def _cluttered(ctx: _Context, rng: np.random.Generator, q_start: np.ndarray) -> tuple[list[Obstacle], np.ndarray | None]:
-    goal = _goal_in_torus(ctx, rng, q_start)
+@scenario("cluttered")
+def _cluttered(ctx: SceneContext, rng: np.random.Generator, q_start: np.ndarray) -> tuple[list[Obstacle], np.ndarray | None]:
+    goal = ctx.goal_in_torus(rng, q_start)
     if goal is None:
         return [], None
     x_start = ctx.kinematics.end_effector(q_start)
@@ -155,7 +190,8 @@ def _cluttered(ctx: _Context, rng: np.random.Generator, q_start: np.ndarray) -> 
     return obstacles, goal
 
 
-def _shelf(ctx: _Context, rng: np.random.Generator, q_start: np.ndarray) -> tuple[list[Obstacle], np.ndarray | None]:
+@scenario("shelf")
+def _shelf(ctx: SceneContext, rng: np.random.Generator, q_start: np.ndarray) -> tuple[list[Obstacle], np.ndarray | None]:
     # The shelf stands 0.7-1.2 rad of base yaw to one side of the start, its open front turned
     # 0.5-0.9 rad away from the start side: the straight line from the start end-effector to
     # the goal runs into its back or side wall.
@@ -183,18 +219,16 @@ def _shelf(ctx: _Context, rng: np.random.Generator, q_start: np.ndarray) -> tupl
     return walls, goal
 
 
-_GENERATORS = {"empty": _empty, "sparse": _sparse, "cluttered": _cluttered, "shelf": _shelf}
-
-
 def sample_scene(rng: np.random.Generator, config: EnvConfig, kinematics: KinematicModel,
-                 sim: Simulation, shoulder: np.ndarray) -> Scene:
-    """Returns a feasible scene for ``config.scenario``; ``sim`` must hold the robot and no obstacles.
+                 sim: Simulation, workspace_center: np.ndarray) -> Scene:
+    """Returns a feasible scene for ``config.scenario`` (``SCENARIOS``) around ``workspace_center`` x_w,
+    the centre of the scenarios' half-torus; ``sim`` must hold the robot and no obstacles.
 
     Leaves the accepted obstacles in ``sim``. Raises RuntimeError if no feasible scene is found
     in ``MAX_ATTEMPTS`` draws (which does not happen at the default settings).
     """
-    ctx = _Context(config, kinematics, sim, shoulder)
-    generate = _GENERATORS[config.scenario]
+    ctx = SceneContext(config, kinematics, sim, workspace_center)
+    generate = SCENARIOS[config.scenario]
     margin = config.sensor_range_min + GOAL_MARGIN
     for _ in range(MAX_ATTEMPTS):
         q_start = ctx.sample_start(rng)
@@ -211,7 +245,7 @@ def sample_scene(rng: np.random.Generator, config: EnvConfig, kinematics: Kinema
             sim.remove_obstacles()
             continue
         facing = ctx.home.copy()
-        facing[0] = np.arctan2(goal[1] - shoulder[1], goal[0] - shoulder[0])
+        facing[0] = np.arctan2(goal[1] - workspace_center[1], goal[0] - workspace_center[0])
         seeds = [facing, ctx.home, q_start] + [facing + rng.uniform(-1.0, 1.0, size=facing.shape) for _ in range(6)]
         q_goal = ctx.reach(goal, seeds)
         if q_goal is not None:

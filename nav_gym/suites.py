@@ -58,5 +58,5 @@ class Suite:
             raise ValueError(f"episodes must be an integer >= 1, got {self.episodes!r}")
 
 
-REFERENCE_SUITE = Suite(robots=("kuka_iiwa", "panda"), settings=SCENARIOS, policies=REFERENCE_POLICIES)
+REFERENCE_SUITE = Suite(robots=("kuka_iiwa", "panda"), settings=tuple(SCENARIOS), policies=REFERENCE_POLICIES)
 """The reference controller and its ablations on every scenario, both robots (README's first table)."""

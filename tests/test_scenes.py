@@ -5,9 +5,9 @@ import pytest
 
 from nav_gym.config import EnvConfig
 from nav_gym.env import RedundantArmNavEnv
-from nav_gym.obstacles import distance_to_point
-from nav_gym.scenes import (GOAL_MARGIN, MIN_GOAL_DISTANCE, START_CLEARANCE, TORUS_MAJOR_RADIUS,
-                            TORUS_MINOR_RADIUS, sample_scene)
+from nav_gym.obstacles import distance_to_point, sphere
+from nav_gym.scenes import (GOAL_MARGIN, MIN_GOAL_DISTANCE, SCENARIOS, START_CLEARANCE, TORUS_MAJOR_RADIUS,
+                            TORUS_MINOR_RADIUS, sample_scene, scenario)
 
 
 @pytest.fixture(scope="module", params=["kuka_iiwa", "panda"])
@@ -31,9 +31,35 @@ def _in_half_torus(points, centre):
     return (rel[:, 0] >= -1e-9) & (np.hypot(radial - TORUS_MAJOR_RADIUS, rel[:, 2]) <= TORUS_MINOR_RADIUS + 1e-9)
 
 
-@pytest.mark.parametrize("scenario", ["empty", "sparse", "cluttered", "shelf"])
-def test_every_scene_is_feasible_at_the_start(env, scenario):
-    for cfg, scene in _scenes(env, scenario, range(6)):
+def test_the_registry_holds_the_built_in_scenarios_in_their_order():
+    # "all" in evaluations and the reports' rows follow this order.
+    assert list(SCENARIOS)[:4] == ["empty", "sparse", "cluttered", "shelf"]
+    with pytest.raises(ValueError, match="scenario name"):
+        scenario("sparse")(lambda ctx, rng, q_start: ([], None))
+
+
+def test_a_registered_scenario_is_validated_and_generated_from_the_one_registry(env):
+    with pytest.raises(ValueError, match="scenario"):
+        EnvConfig(scenario="one_sphere")
+    calls = []
+
+    @scenario("one_sphere")
+    def one_sphere(ctx, rng, q_start):
+        calls.append(q_start)
+        goal = ctx.goal_in_torus(rng, q_start)
+        return [sphere(ctx.sample_torus(rng, 1)[0], 0.05)], goal
+
+    try:
+        (cfg, scene), = _scenes(env, "one_sphere", [0])
+        assert cfg.scenario == "one_sphere" and calls
+        assert len(scene.obstacles) == 1 and scene.obstacles[0].size == (0.05,)
+    finally:
+        del SCENARIOS["one_sphere"]
+
+
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_every_scene_is_feasible_at_the_start(env, name):
+    for cfg, scene in _scenes(env, name, range(6)):
         km = env.kinematic_model
         x_start = km.end_effector(scene.q_start)
         assert np.linalg.norm(scene.goal - x_start) >= MIN_GOAL_DISTANCE
@@ -82,10 +108,10 @@ def test_shelf_goal_is_inside_the_shelf_and_the_straight_path_is_blocked(env):
     assert blocked >= 3  # the straight line runs into the shelf in most scenes
 
 
-@pytest.mark.parametrize("scenario", ["sparse", "cluttered"])
-def test_scenes_are_deterministic_under_a_seed(env, scenario):
-    (_, a), = list(_scenes(env, scenario, [42]))
-    (_, b), = list(_scenes(env, scenario, [42]))
-    (_, c), = list(_scenes(env, scenario, [43]))
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_scenes_are_deterministic_under_a_seed(env, name):
+    (_, a), = list(_scenes(env, name, [42]))
+    (_, b), = list(_scenes(env, name, [42]))
+    (_, c), = list(_scenes(env, name, [43]))
     assert a.obstacles == b.obstacles and np.array_equal(a.goal, b.goal) and np.array_equal(a.q_start, b.q_start)
     assert not np.array_equal(a.goal, c.goal)
