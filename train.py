@@ -61,7 +61,7 @@ class Args:
     max_episode_steps: int = DEFAULT_MAX_EPISODE_STEPS
     """Time limit of an episode in control steps (the env id's default; at 25 Hz, 25 steps = 1 s)."""
     env_kwargs: str = "{}"
-    """Further EnvConfig fields as a JSON object, e.g. '{"reward_type": "sparse", "n_sensors": 6}'."""
+    """Further EnvConfig fields as a JSON object, e.g. '{"reward_type": "success", "n_sensors": 6}'."""
     total_timesteps: int = 200_000
     """Total env steps of the run; with --resume, the total including the steps already done."""
     n_envs: int = 1

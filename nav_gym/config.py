@@ -33,15 +33,18 @@ import math
 
 from nav_gym.kinematics import SENSOR_LAYOUTS
 from nav_gym.robots import ROBOTS, PDGains, RiseGains
+from nav_gym.scenes import SCENARIOS
 from nav_gym.sim import FRICTION_MODELS
 
-__all__ = ["EnvConfig", "SCENARIOS", "CONTROL_MODES", "INNER_LOOPS", "REWARD_TYPES", "SENSOR_LAYOUTS",
+__all__ = ["EnvConfig", "SCENARIOS", "CONTROL_MODES", "INNER_LOOPS", "REWARD_TYPES", "RENAMED_VALUES", "SENSOR_LAYOUTS",
            "MAX_SETTLE_STEPS", "BOOL_FIELDS", "parse_setting"]
 
-SCENARIOS = ("empty", "sparse", "cluttered", "shelf")
 CONTROL_MODES = ("velocity", "torque")
 INNER_LOOPS = ("rise", "pd")
-REWARD_TYPES = ("progress", "dense", "sparse")
+REWARD_TYPES = ("progress", "dense", "success")
+RENAMED_VALUES = {("reward_type", "sparse"): "success"}
+"""Values renamed since they were first accepted, (field, old value) -> new value: the old one is an
+error that names the new one ("sparse" was both a scenario and a reward type)."""
 FLOAT32_MAX = 3.4028234663852886e38
 """Observations, rewards and replay buffers are float32: every bound and reward must be finite in it."""
 MAX_SETTLE_STEPS = 100_000
@@ -76,7 +79,9 @@ def _range(name: str, value: tuple[float, float], lowest: float = -math.inf) -> 
         raise ValueError(f"{name} must satisfy {lowest} <= low <= high, got {tuple(value)}")
 
 
-def _choice(name: str, value: str, allowed: tuple[str, ...]) -> None:
+def _choice(name: str, value: str, allowed) -> None:
+    if (name, value) in RENAMED_VALUES:
+        raise ValueError(f"{name}={value!r} is now {name}={RENAMED_VALUES[name, value]!r}")
     if not isinstance(value, str) or value not in allowed:
         raise ValueError(f"{name} must be one of {list(allowed)}, got {value!r}")
 

@@ -58,7 +58,7 @@ class RedundantArmNavEnv(gym.Env):
     success - collision_penalty * collision - boundary_penalty * boundary_violation`` with
     d = |x_e - x*|; :mod:`nav_gym.reward` proves that ending an episode by a collision or a boundary
     exit never pays more than holding still. Dense (v0): ``-distance_weight * d`` in place of the
-    progress term. Sparse: ``-(not success)`` with the same penalties. The terms are in
+    progress term. Success (``reward_type="success"``): ``-(not success)`` with the same penalties. The terms are in
     ``info["reward_terms"]`` and sum to the reward; ``compute_reward`` recomputes it from goals
     and infos (batched; x_e before the step is ``info["previous_achieved_goal"]``).
 

@@ -9,7 +9,9 @@ the potential -k d and no discount inside the term) plus event terms:
     r_t = k (d_{t-1} - d_t) + S * success_t - C * collision_t - B * boundary_t
 
 ``"dense"`` (v0's default): ``-distance_weight * d_t + S * success_t - C * collision_t - B * boundary_t``.
-``"sparse"``: ``-(not success_t) - C * collision_t - B * boundary_t``.
+``"success"`` (paid for success alone): ``-(not success_t) - C * collision_t - B * boundary_t``, the term
+``not_success``. (It was called ``"sparse"``, which is also a scenario; ``EnvConfig`` now refuses
+that value with an error naming ``"success"``.)
 
 ## No incentive to collide or to leave the workspace (progress reward)
 Take any episode still running after step t-1, at distance d = d_{t-1}, and compare two ways
@@ -76,7 +78,7 @@ def reward_terms(config: EnvConfig, achieved_goal: np.ndarray, desired_goal: np.
     elif config.reward_type == "dense":
         main = {"distance": -config.distance_weight * distance, "success": config.success_reward * success}
     else:
-        main = {"sparse": -(~success).astype(np.float64)}
+        main = {"not_success": -(~success).astype(np.float64)}
     return {**main, "collision": -config.collision_penalty * collision, "boundary": -config.boundary_penalty * boundary}
 
 
@@ -96,7 +98,7 @@ def step_reward_terms(config: EnvConfig, achieved_goal: np.ndarray, desired_goal
     elif config.reward_type == "dense":
         terms = {"distance": -config.distance_weight * distance, "success": config.success_reward * success}
     else:
-        terms = {"sparse": -float(not success)}
+        terms = {"not_success": -float(not success)}
     terms["collision"] = -config.collision_penalty * collision
     terms["boundary"] = -config.boundary_penalty * boundary
     return terms

@@ -50,6 +50,14 @@ def test_bad_setting_through_gym_make():
         gym.make(nav_gym.ENV_ID, render_mode="ascii")
 
 
+def test_a_renamed_value_is_an_error_naming_its_new_name():
+    # "sparse" was both a scenario and a reward type; the reward type is now "success".
+    with pytest.raises(ValueError, match="reward_type='sparse' is now reward_type='success'"):
+        EnvConfig(reward_type="sparse")
+    assert EnvConfig(reward_type="success").reward_type == "success"
+    assert EnvConfig(scenario="sparse").scenario == "sparse"
+
+
 def test_unknown_keyword_is_a_type_error():
     with pytest.raises(TypeError):
         EnvConfig(n_sensor=3)

@@ -210,8 +210,8 @@ def test_compute_reward_matches_step_reward_and_terms_sum(make_env):
     assert batch2[0] == pytest.approx(batch[0] - u.config.collision_penalty)
 
 
-def test_success_terminates_and_sparse_reward(make_env):
-    env = make_env(scenario="empty", reward_type="sparse", randomize_dynamics=False)
+def test_success_terminates_and_success_reward(make_env):
+    env = make_env(scenario="empty", reward_type="success", randomize_dynamics=False)
     u = env.unwrapped
     q = np.array(u.robot.home)
     goal = u.kinematic_model.end_effector(q)
