@@ -1,15 +1,15 @@
 """The paper's reference controller as a policy: kinematic controller (11)-(12) + null-space term (20).
 
 Kapadia, Tatlicioglu and Dawson, Sections II-IV. From one observation the policy rebuilds
-everything it needs with the *kinematic model* alone (joint axes, link frames, sensor mounts;
-``nav_gym.kinematics.KinematicModel``):
+everything it needs with the *kinematic model* (joint axes, link frames, sensor mounts;
+``nav_gym.kinematics.KinematicModel``) and the ray fans' geometry (``nav_gym.ray_sensor.RayFans``) alone:
 
 1. ``q`` and the normalised ranges are read from ``obs["observation"]``, the goal x* from
    ``obs["desired_goal"]``;
-2. ``state = kinematic_model.evaluate(q)`` gives the detection points x_i (1), their Jacobians
-   J_i (3) and the ray directions;
+2. ``kinematic_model.points_and_jacobians(q)`` gives the detection points x_i (1), their Jacobians
+   J_i (3) and their frames' rotations;
 3. the detected obstacle points x_o are the ray hit points ``x_i + r * r_s,max * d`` of the rays
-   that hit (reading < 1), ``kinematic_model.hit_points``;
+   that hit (reading < 1), ``ray_fans.hit_points``;
 4. ``baselines.navigation`` gives beta_w (6), beta_i (7), beta (9), phi (8), grad phi and
    u_e = -K_e grad phi (12);
 5. ``baselines.null_space`` gives J_e^+ (30), P = I - J_e^+ J_e (11), y_a (14), J_s (18),
@@ -129,6 +129,7 @@ class ReferencePolicy:
     def __init__(
         self,
         kinematic_model: Any,
+        ray_fans: Any,
         observation_layout: dict[str, slice],
         sensor_range_min: float,
         sensor_range_max: float,
@@ -141,6 +142,10 @@ class ReferencePolicy:
         if not isinstance(self.config, ReferenceConfig):
             raise ValueError(f"config must be a ReferenceConfig, got {type(self.config).__name__}")
         self.kinematic_model = kinematic_model
+        if ray_fans is None:
+            raise ValueError("ray_fans must be the range sensor's geometry: the reference needs the \"ranges\" sensor "
+                             "(in the environment's sensors setting)")
+        self.ray_fans = ray_fans
         self.n_joints = int(kinematic_model.n_joints)
         self.observation_layout = dict(observation_layout)
         for key in ("q", "ranges"):
@@ -163,7 +168,7 @@ class ReferencePolicy:
         # constants of the hot path (everything the per-observation code would otherwise re-check)
         self._q_slice = self.observation_layout["q"]
         self._ranges_slice = self.observation_layout["ranges"]
-        self._n_rays = int(kinematic_model.n_sensors) * int(kinematic_model.rays_per_sensor)
+        self._n_rays = int(ray_fans.n_rays)
         width = len(range(*self._ranges_slice.indices(1 << 30)))
         if width != self._n_rays:
             raise ValueError(f"observation_layout['ranges'] must hold n_sensors * rays_per_sensor = {self._n_rays} "
@@ -191,8 +196,8 @@ class ReferencePolicy:
 
     @classmethod
     def from_env(cls, env: Any, config: ReferenceConfig | None = None, **gains: Any) -> "ReferencePolicy":
-        """Returns a policy for ``env`` (wrappers allowed): it keeps only the kinematic model, the
-        observation layout, r_s,min, r_s,max, x_w, r_w and the velocity limits.
+        """Returns a policy for ``env`` (wrappers allowed): it keeps only the kinematic model, the ray
+        fans, the observation layout, r_s,min, r_s,max, x_w, r_w and the velocity limits.
 
         ``gains`` are fields of :class:`ReferenceConfig` (overriding ``config``'s).
         """
@@ -201,6 +206,7 @@ class ReferencePolicy:
         config = dataclasses.replace(base, **gains) if gains else base
         return cls(
             kinematic_model=u.kinematic_model,
+            ray_fans=u.sensor_geometry.get("ranges"),
             observation_layout=u.observation_layout,
             sensor_range_min=u.config.sensor_range_min,
             sensor_range_max=u.config.sensor_range_max,
@@ -214,13 +220,13 @@ class ReferencePolicy:
     def obstacle_points(self, q: npt.ArrayLike, ranges: npt.ArrayLike, state: Any = None) -> FloatArray:
         """Returns the detected obstacle points x_o (no, 3): hit points of the rays whose reading is < 1."""
         if state is None:
-            state = self.kinematic_model.evaluate(np.asarray(q, dtype=np.float64))
-        points, hit = self.kinematic_model.hit_points(state, ranges)
+            state = self.kinematic_model.kinematic_state(np.asarray(q, dtype=np.float64))
+        points, hit = self.ray_fans.ray_points(state.x_points, state.rotations, ranges)
         return points[hit]
 
     def _sensed_points(self, x_points: FloatArray, R_s: FloatArray, ranges: FloatArray) -> FloatArray:
         """Returns x_o = x_i + r r_s,max d for the rays with a reading < 1 only, (no, 3)."""
-        return self.kinematic_model.hit_points_of(x_points, R_s, ranges)
+        return self.ray_fans.hit_points(x_points, R_s, ranges)
 
     def evaluate(self, q: npt.ArrayLike, ranges: npt.ArrayLike, x_goal: npt.ArrayLike) -> Evaluation:
         """Returns every term of the controller at joint angles q, normalised ranges and goal x*."""

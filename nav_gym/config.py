@@ -34,6 +34,7 @@ import math
 from nav_gym.kinematics import SENSOR_LAYOUTS
 from nav_gym.robots import ROBOTS, PDGains, RiseGains
 from nav_gym.scenes import SCENARIOS
+from nav_gym.sensors import SENSOR_TYPES
 from nav_gym.sim import FRICTION_MODELS
 
 __all__ = ["EnvConfig", "SCENARIOS", "CONTROL_MODES", "INNER_LOOPS", "REWARD_TYPES", "RENAMED_VALUES", "SENSOR_LAYOUTS",
@@ -99,7 +100,8 @@ class EnvConfig:
     scenario: str = "sparse"
     control_mode: str = "velocity"
     inner_loop: str = "rise"
-    # Sensors (Section II).
+    # Sensors (Section II): which ones (nav_gym.sensors.SENSOR_TYPES), where, and their rays.
+    sensors: tuple[str, ...] = ("ranges",)
     sensor_layout: str = "axis"
     n_sensors: int = 8
     rays_per_sensor: int = 32
@@ -159,6 +161,11 @@ class EnvConfig:
         _choice("control_mode", self.control_mode, CONTROL_MODES)
         _choice("inner_loop", self.inner_loop, INNER_LOOPS)
         _choice("reward_type", self.reward_type, REWARD_TYPES)
+        if not isinstance(self.sensors, (tuple, list)) or len(set(self.sensors)) != len(self.sensors):
+            raise ValueError(f"sensors must be a tuple of distinct names from {list(SENSOR_TYPES)}, "
+                             f"got {self.sensors!r}")
+        for name in self.sensors:
+            _choice("sensors entries", name, SENSOR_TYPES)
         _choice("sensor_layout", self.sensor_layout, SENSOR_LAYOUTS)
         if self.sensor_layout == "surface" and isinstance(self.n_sensors, int) and self.n_sensors < 2:
             raise ValueError(f"n_sensors must be >= 2 with sensor_layout='surface' (x_e and one surface point), "

@@ -19,7 +19,8 @@ from nav_gym.reward import PREVIOUS_GOAL_KEY, compute_reward, step_reward_terms
 from nav_gym.robots import get_robot
 from nav_gym.scenes import Scene, sample_scene
 from nav_gym.rendering import SceneRenderer
-from nav_gym.sensors import RaySensors
+from nav_gym.sensing_world import SensingWorld
+from nav_gym.sensors import make_sensors
 from nav_gym.sim import DynamicsParameters, Simulation
 
 __all__ = ["RedundantArmNavEnv", "DEFAULT_MAX_EPISODE_STEPS", "JOINT_LIMIT_MARGIN", "JOINT_LIMIT_HORIZON"]
@@ -48,10 +49,12 @@ class RedundantArmNavEnv(gym.Env):
     (on top of gravity compensation if ``gravity_compensation``); see ``nav_gym.control_modes``.
 
     ## Observation space
-    ``Dict`` of float32 boxes: ``observation`` = [q (n, rad), dq (n, rad/s), ranges
-    (n_sensors * rays_per_sensor, normalised to [0, 1], 1 = nothing within range)];
-    ``achieved_goal`` = x_e (3, m); ``desired_goal`` = x* (3, m). The slices are in
-    ``observation_layout``. No observation holds an obstacle's position.
+    ``Dict`` of float32 boxes: ``observation`` = [q (n, rad), dq (n, rad/s), then the reading of
+    each sensor named in ``sensors``, in order, inside that sensor's own space (``nav_gym.sensors``;
+    the default ``"ranges"``: n_sensors * rays_per_sensor ranges normalised to [0, 1], 1 = nothing
+    within range)]; ``achieved_goal`` = x_e (3, m); ``desired_goal`` = x* (3, m). The slices are in
+    ``observation_layout`` (keys "q", "dq" and the sensors' names), and what a controller may know
+    of each sensor in ``sensor_geometry``. No observation holds an obstacle's position.
 
     ## Rewards
     Progress (``reward_type="progress"``, v1): ``progress_weight * (d_prev - d) + success_reward *
@@ -96,15 +99,16 @@ class RedundantArmNavEnv(gym.Env):
         cfg = self.config
         self.robot = get_robot(cfg.robot)
         n = self.robot.n_joints
-        self.kinematic_model = KinematicModel(self.robot, cfg.n_sensors, cfg.rays_per_sensor, cfg.sensor_range_max,
-                                              layout=cfg.sensor_layout)
+        self.kinematic_model = KinematicModel(self.robot, cfg.n_sensors, layout=cfg.sensor_layout)
         self.workspace_center = (self.kinematic_model.shoulder() if cfg.workspace_center is None
                                  else np.asarray(cfg.workspace_center, dtype=np.float64))
         self.velocity_limits = self.robot.velocity_limit_array()
         self.torque_limits = self.robot.torque_limit_array()
         self.sim = Simulation(self.robot, cfg.physics_dt, gui=render_mode == "human", armature=cfg.armature,
                               visual=render_mode is not None, friction_model=cfg.joint_friction_model)
-        self.sensors = RaySensors(cfg.sensor_range_max, cfg.sensor_noise_std, cfg.sensor_dropout)
+        self.sensing_world = SensingWorld()
+        self.sensors = make_sensors(cfg, self.kinematic_model, self.sensing_world)
+        self.sensor_geometry = {name: sensor.geometry for name, sensor in self.sensors.items()}
         self.trajectory = TrajectoryGenerator(n, cfg.physics_dt, cfg.trajectory_eps, cfg.trajectory_bandwidth,
                                               block_size=cfg.substeps)
         rise_gains, pd_gains = self.robot.default_gains(cfg.armature)
@@ -113,14 +117,18 @@ class RedundantArmNavEnv(gym.Env):
         else:
             self.inner_loop = PDController(cfg.pd_gains or pd_gains, cfg.physics_dt, self.torque_limits)
 
-        n_rays = cfg.n_sensors * cfg.rays_per_sensor
         # The goal is not in "observation": HER relabels desired_goal only, and a copy of the
         # goal elsewhere would contradict the relabelled one.
-        self.observation_layout = {"q": slice(0, n), "dq": slice(n, 2 * n), "ranges": slice(2 * n, 2 * n + n_rays)}
+        self.observation_layout = {"q": slice(0, n), "dq": slice(n, 2 * n)}
+        start = 2 * n
+        for name, sensor in self.sensors.items():
+            self.observation_layout[name] = slice(start, start + sensor.space.shape[0])
+            start += sensor.space.shape[0]
         reach = cfg.workspace_radius + 0.5
         self._dq_bound = 2.0 * self.velocity_limits
-        low = np.concatenate([self.kinematic_model.joint_lower, -self._dq_bound, np.zeros(n_rays)])
-        high = np.concatenate([self.kinematic_model.joint_upper, self._dq_bound, np.ones(n_rays)])
+        spaces_ = [sensor.space for sensor in self.sensors.values()]
+        low = np.concatenate([self.kinematic_model.joint_lower, -self._dq_bound, *(s.low for s in spaces_)])
+        high = np.concatenate([self.kinematic_model.joint_upper, self._dq_bound, *(s.high for s in spaces_)])
         self._obs_low, self._obs_high = low.astype(np.float32), high.astype(np.float32)
         position = spaces.Box((self.workspace_center - reach).astype(np.float32),
                               (self.workspace_center + reach).astype(np.float32), dtype=np.float32)
@@ -152,9 +160,9 @@ class RedundantArmNavEnv(gym.Env):
         self.dynamics: DynamicsParameters | None = None
         self._q = np.zeros(n)
         self._dq = np.zeros(n)
-        self._ranges = np.ones((cfg.n_sensors, cfg.rays_per_sensor))
+        self._readings = {name: sensor.space.high.astype(np.float64) for name, sensor in self.sensors.items()}
         self._x_points = np.zeros((cfg.n_sensors, 3))  # detection points x_i of the stored state (1)
-        self._ray_directions = np.zeros((cfg.n_sensors, cfg.rays_per_sensor, 3))
+        self._rotations = np.zeros((cfg.n_sensors, 3, 3))  # and their frames' world rotations
         self._renderer = SceneRenderer(self.sim.client, self.workspace_center) if render_mode else None
         self._closed = False
 
@@ -205,7 +213,7 @@ class RedundantArmNavEnv(gym.Env):
                                       self.workspace_center)
         self.dynamics = self._draw_dynamics()
         self.sim.apply_dynamics(self.dynamics)
-        self.sensors.set_obstacles(self.scene.obstacles)
+        self.sensing_world.set_obstacles(self.scene.obstacles)
         q0 = self.scene.q_start
         self._goal32 = self.scene.goal.astype(np.float32)
         self.sim.reset_joints(q0)
@@ -264,16 +272,16 @@ class RedundantArmNavEnv(gym.Env):
 
     # ----------------------------------------------------------------- sensing, metrics, reward
     def _sense(self) -> None:
-        """Casts every ray from the current configuration (one batch) and stores the readings."""
-        self._x_points, self._ray_directions = self.kinematic_model.sensor_rays(self._q)
-        exact = self.sensors.cast(self._x_points[:, None, :], self._ray_directions)
-        self._ranges = self.sensors.corrupt(exact, self.np_random)
+        """Reads every sensor at the detection points of the current configuration and stores the readings."""
+        self._x_points, _, self._rotations = self.kinematic_model.points_and_jacobians(self._q)
+        for name, sensor in self.sensors.items():
+            self._readings[name] = sensor.read(self._x_points, self._rotations, self.np_random)
 
     def _observation(self) -> dict[str, np.ndarray]:
         """Returns the observation dict of the stored state (float32, clipped into the space)."""
         x_e = self._x_points[-1]
         position = self._position_space
-        flat = np.concatenate([self._q, self._dq, self._ranges.ravel()])
+        flat = np.concatenate([self._q, self._dq, *self._readings.values()])
         return {
             "observation": clip(flat.astype(np.float32), self._obs_low, self._obs_high),
             "achieved_goal": clip(x_e.astype(np.float32), position.low, position.high),
@@ -328,8 +336,9 @@ class RedundantArmNavEnv(gym.Env):
             raise RuntimeError(self._closed_message("render"))
         if self._renderer is None or self.scene is None:
             return None
-        points, hit = self.kinematic_model.hit_points(self.kinematic_model.evaluate(self._q), self._ranges)
-        self._renderer.update(self.scene.goal, points[hit])
+        detected = [sensor.detected_points(self._x_points, self._rotations, self._readings[name])
+                    for name, sensor in self.sensors.items()]
+        self._renderer.update(self.scene.goal, np.concatenate([np.zeros((0, 3)), *detected]))
         return self._renderer.frame() if self.render_mode == "rgb_array" else None
 
     def _closed_message(self, method: str) -> str:
@@ -342,4 +351,4 @@ class RedundantArmNavEnv(gym.Env):
         self._closed = True
         self.scene = None
         self.sim.close()
-        self.sensors.close()
+        self.sensing_world.close()

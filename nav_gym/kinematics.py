@@ -1,4 +1,4 @@
-"""The kinematic model known to controllers: detection points, their Jacobians and ray frames.
+"""The kinematic model known to controllers: detection points, their Jacobians and their frames.
 
 Paper Section II-A: nd detection points x_i = f_i(q) (1) sit on the arm, equidistant along it,
 the last one on the end-effector (x_nd = x_e), with Jacobians J_i = df_i/dq (3).
@@ -15,13 +15,12 @@ Sensor layouts (``layout=``, the environment's ``sensor_layout``):
   the zero configuration, the polyline through the actuated joints' origins from the shoulder
   (second joint) to the end-effector point is cut into nd arcs of equal length; detection
   point i sits at the end of arc i, rigidly attached to the link that carries that segment.
-  Each carries a fan of rays: a Fibonacci sphere of ``rays_per_sensor`` unit directions fixed
-  in its link frame, turned by the golden angle from one sensor to the next so that
-  neighbouring fans fill each other's gaps.
-* ``"surface"`` (v1): nd - 1 points on the moving links' collision surfaces, placed so that
-  every collision-mesh vertex is within ``covering_distance`` of a point on its own link, each
-  with a Fibonacci *hemisphere* of rays about its outward normal, and x_e last with a full
-  sphere (``nav_gym.sensor_layout``).
+* ``"surface"``: nd - 1 points on the moving links' collision surfaces, placed so that every
+  collision-mesh vertex is within ``covering_distance`` of a point on its own link, each with
+  its outward normal (``mount_normals``), and x_e last (``nav_gym.sensor_layout``).
+
+What the sensors at those points see is not kinematics: the ray fans are in ``nav_gym.ray_sensor``,
+built from ``mount_normals``; this model gives each point's frame rotation, which turns them.
 """
 
 from __future__ import annotations
@@ -31,15 +30,13 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 
-from nav_gym.kinematics_kernels import _hit_points, _points_and_jacobians, _world_transforms
+from nav_gym.kinematics_kernels import _points_and_jacobians, _world_transforms
 from nav_gym.robots import RobotDescription
 from nav_gym.sensor_layout import covering_distance, farthest_point_cover, link_vertices
 
-__all__ = ["KinematicModel", "KinematicState", "fibonacci_sphere", "fibonacci_hemisphere", "SENSOR_LAYOUTS"]
+__all__ = ["KinematicModel", "KinematicState", "SENSOR_LAYOUTS"]
 
 SENSOR_LAYOUTS = ("axis", "surface")
-
-_GOLDEN_ANGLE = np.pi * (3.0 - np.sqrt(5.0))
 
 
 def _rpy_matrix(rpy: np.ndarray) -> np.ndarray:
@@ -53,31 +50,6 @@ def _rpy_matrix(rpy: np.ndarray) -> np.ndarray:
             [-sp, cp * sr, cp * cr],
         ]
     )
-
-
-def fibonacci_sphere(n: int, twist: float = 0.0) -> np.ndarray:
-    """Returns n near-uniform unit directions (n, 3) on the sphere, turned by ``twist`` about z."""
-    k = np.arange(n, dtype=np.float64) + 0.5
-    z = 1.0 - 2.0 * k / n
-    radius = np.sqrt(np.clip(1.0 - z * z, 0.0, None))
-    azimuth = _GOLDEN_ANGLE * k + twist
-    return np.stack([radius * np.cos(azimuth), radius * np.sin(azimuth), z], axis=1)
-
-
-def fibonacci_hemisphere(n: int, normal: np.ndarray, twist: float = 0.0) -> np.ndarray:
-    """Returns n near-uniform unit directions (n, 3) on the hemisphere about unit ``normal``
-    (every direction d has d . normal > 0), turned by ``twist`` about the normal."""
-    k = np.arange(n, dtype=np.float64) + 0.5
-    z = 1.0 - k / n
-    radius = np.sqrt(np.clip(1.0 - z * z, 0.0, None))
-    azimuth = _GOLDEN_ANGLE * k + twist
-    local = np.stack([radius * np.cos(azimuth), radius * np.sin(azimuth), z], axis=1)
-    normal = np.asarray(normal, dtype=np.float64) / np.linalg.norm(normal)
-    helper = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = np.cross(normal, helper)
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(normal, e1)
-    return local @ np.stack([e1, e2, normal])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,12 +71,12 @@ class KinematicState:
     Attributes:
         x_points: detection points x_i, shape (nd, 3); the last row is x_e (1).
         jacobians: J_i, shape (nd, 3, n) (3).
-        ray_directions: unit ray directions of every sensor, shape (nd, rays, 3).
+        rotations: world rotation of the frame that carries each point, shape (nd, 3, 3).
     """
 
     x_points: np.ndarray
     jacobians: np.ndarray
-    ray_directions: np.ndarray
+    rotations: np.ndarray
 
     @property
     def x_ee(self) -> np.ndarray:
@@ -120,19 +92,16 @@ class KinematicState:
 class KinematicModel:
     """Forward kinematics and Jacobians of the detection points of one robot (eq. 1-3).
 
-    Built from the URDF alone. ``evaluate(q)`` gives everything a controller needs for one
-    configuration; ``hit_points`` turns normalised sensor ranges into obstacle points x_o.
+    Built from the URDF alone. ``kinematic_state(q)`` gives the points, Jacobians and frames of one
+    configuration; ``points_and_jacobians(q)`` the same as a tuple, on the controllers' hot path.
     """
 
-    def __init__(self, robot: RobotDescription, n_sensors: int, rays_per_sensor: int,
-                 sensor_range_max: float, layout: str = "axis") -> None:
+    def __init__(self, robot: RobotDescription, n_sensors: int, layout: str = "axis") -> None:
         if layout not in SENSOR_LAYOUTS:
             raise ValueError(f"layout must be one of {list(SENSOR_LAYOUTS)}, got {layout!r}")
         self.robot = robot
         self.n_joints = robot.n_joints
         self.n_sensors = n_sensors
-        self.rays_per_sensor = rays_per_sensor
-        self.sensor_range_max = float(sensor_range_max)
         self.layout = layout
         self._joints, self.joint_lower, self.joint_upper = self._parse_chain(robot)
         self._reduce_chain()
@@ -141,19 +110,15 @@ class KinematicModel:
         self.covering_distance = float("nan")
         """Surface layout: the largest distance from a collision-mesh vertex of a moving link to
         the nearest detection point on the same link (m); NaN for the axis layout."""
+        self.mount_normals = np.zeros((n_sensors, 3))
+        """Outward unit normal of the link surface under each detection point, in the point's frame,
+        (nd, 3); zero where a point has no surface under it (the axis layout, and x_e)."""
         if layout == "axis":
             self._sensor_frames, self._sensor_local = self._layout_sensors(ee_offset)
-            self._ray_local = np.stack(
-                [fibonacci_sphere(rays_per_sensor, twist=i * _GOLDEN_ANGLE) for i in range(n_sensors)])
         else:
-            self._sensor_frames, self._sensor_local, normals = self._layout_surface(ee_offset)
-            fans = [fibonacci_hemisphere(rays_per_sensor, normals[i], twist=i * _GOLDEN_ANGLE)
-                    for i in range(n_sensors - 1)]
-            fans.append(fibonacci_sphere(rays_per_sensor, twist=(n_sensors - 1) * _GOLDEN_ANGLE))
-            self._ray_local = np.stack(fans)
+            self._sensor_frames, self._sensor_local, self.mount_normals[:-1] = self._layout_surface(ee_offset)
         # Upstream mask: joint j moves sensor i iff joint j's frame is at or before sensor i's frame.
         self._upstream = self._actuated_frames[None, :] <= self._sensor_frames[:, None]
-        self._ray_local_T = self._ray_local.transpose(0, 2, 1).copy()  # (nd, 3, rays)
 
     # ----------------------------------------------------------------- URDF parsing
     @staticmethod
@@ -311,22 +276,10 @@ class KinematicModel:
         world = _world_transforms(q, self._rod_A, self._rod_B, self._rod_C, self._local_T)
         return _points_and_jacobians(world, self._sensor_frames, self._sensor_local, self._axes, self._upstream)
 
-    def evaluate(self, q: np.ndarray) -> KinematicState:
-        """Returns detection points (1), their Jacobians (3) and ray directions at configuration q."""
-        x_points, jacobians, R_s = self.points_and_jacobians(np.asarray(q, dtype=np.float64))
-        ray_directions = (R_s @ self._ray_local_T).transpose(0, 2, 1)
-        return KinematicState(x_points, jacobians, ray_directions)
-
-    def sensor_rays(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Returns the detection points x_i (nd, 3) of (1) and their ray directions (nd, rays, 3) at q,
-        as :meth:`evaluate` gives them (the environment's sensing needs only these)."""
-        state = self.evaluate(np.asarray(q, dtype=np.float64))
-        return state.x_points, state.ray_directions
-
-    def hit_points_of(self, x_points: np.ndarray, R_s: np.ndarray, ranges: np.ndarray) -> np.ndarray:
-        """Returns the obstacle points x_o (k, 3) of the rays whose reading is < 1 only, from the
-        flat (nd * rays) normalised ranges and :meth:`points_and_jacobians`' points and rotations."""
-        return _hit_points(x_points, R_s, ranges, self._ray_local, self.sensor_range_max)
+    def kinematic_state(self, q: np.ndarray) -> KinematicState:
+        """Returns the :class:`KinematicState` at configuration q: detection points (1), their
+        Jacobians (3) and their frames' rotations."""
+        return KinematicState(*self.points_and_jacobians(np.asarray(q, dtype=np.float64)))
 
     def collision_vertices(self, q: np.ndarray) -> np.ndarray:
         """Returns the collision-mesh vertices (k, 3) of every moving link on the chain, in the world at q."""
@@ -345,13 +298,6 @@ class KinematicModel:
         rotations, origins = self.frames(q)
         return origins[-1] + rotations[-1] @ self._sensor_local[-1]
 
-    def hit_points(self, state: KinematicState, ranges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Returns the obstacle points x_o (nd, rays, 3) rebuilt from normalised ranges, and the
-        mask (nd, rays) of rays that hit something (reading < 1)."""
-        ranges = np.asarray(ranges, dtype=np.float64).reshape(self.n_sensors, self.rays_per_sensor)
-        points = state.x_points[:, None, :] + (ranges * self.sensor_range_max)[:, :, None] * state.ray_directions
-        return points, ranges < 1.0
-
     def inverse_kinematics(self, x_target: np.ndarray, q_init: np.ndarray, iterations: int = 100,
                            damping: float = 1e-2, tolerance: float = 1e-3) -> tuple[np.ndarray, float]:
         """Returns (q, residual): damped least-squares IK for the end-effector position, within limits."""
@@ -359,7 +305,7 @@ class KinematicModel:
         lam2 = damping ** 2
         error = np.inf
         for _ in range(iterations):
-            state = self.evaluate(q)
+            state = self.kinematic_state(q)
             e = np.asarray(x_target) - state.x_ee
             error = float(np.linalg.norm(e))
             if error < tolerance:

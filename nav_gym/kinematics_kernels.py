@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["_world_transforms", "_points_and_jacobians", "_hit_points"]
+__all__ = ["_world_transforms", "_points_and_jacobians"]
 
 
 @njit(cache=True)
@@ -64,25 +64,3 @@ def _points_and_jacobians(world, frames, local, axes, upstream):
                 J[i, 1, k] = z[k, 2] * r0 - z[k, 0] * r2
                 J[i, 2, k] = z[k, 0] * r1 - z[k, 1] * r0
     return x, J, R_s
-
-
-@njit(cache=True)
-def _hit_points(x, R_s, ranges, ray_local, r_max):
-    """Returns x_i + r r_max R_i d_local for every ray with reading r < 1, (k, 3)."""
-    nd, rays = ray_local.shape[0], ray_local.shape[1]
-    count = 0
-    for j in range(ranges.shape[0]):
-        if ranges[j] < 1.0:
-            count += 1
-    out = np.empty((count, 3))
-    row = 0
-    for j in range(ranges.shape[0]):
-        if ranges[j] < 1.0:
-            i, r = j // rays, j % rays
-            length = float(ranges[j]) * r_max
-            for a in range(3):
-                d = R_s[i, a, 0] * ray_local[i, r, 0] + R_s[i, a, 1] * ray_local[i, r, 1] \
-                    + R_s[i, a, 2] * ray_local[i, r, 2]
-                out[row, a] = x[i, a] + length * d
-            row += 1
-    return out

@@ -125,8 +125,11 @@ class SceneContext:
         return None
 
 
-Generator = Callable[[SceneContext, np.random.Generator, np.ndarray], tuple[list[Obstacle], "np.ndarray | None"]]
-"""A scenario: (context, rng, q(0)) -> (obstacles, goal x*, or None to reject the draw)."""
+Draw = tuple[list[Obstacle], "np.ndarray | None"]
+"""What a scenario returns: (obstacles, goal x*, or None to reject the draw)."""
+
+Generator = Callable[[SceneContext, np.random.Generator, np.ndarray], Draw]
+"""A scenario: (context, rng, q(0)) -> Draw."""
 
 SCENARIOS: dict[str, Generator] = {}
 """Scenario name -> generator, in registration order: the one registry of scenarios."""
@@ -144,12 +147,12 @@ def scenario(name: str) -> Callable[[Generator], Generator]:
 
 
 @scenario("empty")
-def _empty(ctx: SceneContext, rng: np.random.Generator, q_start: np.ndarray) -> tuple[list[Obstacle], np.ndarray | None]:
+def _empty(ctx: SceneContext, rng: np.random.Generator, q_start: np.ndarray) -> Draw:
     return [], ctx.goal_in_torus(rng, q_start)
 
 
 @scenario("sparse")
-def _sparse(ctx: SceneContext, rng: np.random.Generator, q_start: np.ndarray) -> tuple[list[Obstacle], np.ndarray | None]:
+def _sparse(ctx: SceneContext, rng: np.random.Generator, q_start: np.ndarray) -> Draw:
     goal = ctx.goal_in_torus(rng, q_start)
     centres = ctx.sample_torus(rng, 3)
     radii = rng.uniform(0.05, 0.10, size=3)
@@ -163,7 +166,7 @@ def _random_primitive(rng: np.random.Generator, centre: np.ndarray) -> Obstacle:
 
 
 @scenario("cluttered")
-def _cluttered(ctx: SceneContext, rng: np.random.Generator, q_start: np.ndarray) -> tuple[list[Obstacle], np.ndarray | None]:
+def _cluttered(ctx: SceneContext, rng: np.random.Generator, q_start: np.ndarray) -> Draw:
     goal = ctx.goal_in_torus(rng, q_start)
     if goal is None:
         return [], None
@@ -191,7 +194,7 @@ def _cluttered(ctx: SceneContext, rng: np.random.Generator, q_start: np.ndarray)
 
 
 @scenario("shelf")
-def _shelf(ctx: SceneContext, rng: np.random.Generator, q_start: np.ndarray) -> tuple[list[Obstacle], np.ndarray | None]:
+def _shelf(ctx: SceneContext, rng: np.random.Generator, q_start: np.ndarray) -> Draw:
     # The shelf stands 0.7-1.2 rad of base yaw to one side of the start, its open front turned
     # 0.5-0.9 rad away from the start side: the straight line from the start end-effector to
     # the goal runs into its back or side wall.

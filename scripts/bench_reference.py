@@ -9,8 +9,8 @@ Usage (from the repository root)::
 ``bench`` prints the CPU time (process time, best of repeats) per ``predict()`` call on single observations at the default
 settings (observations recorded along a real episode of the "sparse" scenario, so some carry
 ray hits), with and without hits, the part spent in the policy's kinematics
-(``KinematicModel.points_and_jacobians``), the cost of the environment's ``KinematicModel.evaluate``
-(every ray direction), the load average (the machine is shared: figures measured above a load of
+(``KinematicModel.points_and_jacobians``), the cost of the environment's sensing geometry (those
+and every ray direction, ``RayFans.directions``), the load average (the machine is shared: figures measured above a load of
 one per core are inflated), and a cProfile summary of where the time goes.
 
 ``sweep`` rolls the policy out for ``--episodes`` episodes per (robot, scenario), seeds
@@ -91,6 +91,7 @@ def bench(args: argparse.Namespace) -> None:
     layout = env.unwrapped.observation_layout
     hits = [int(np.count_nonzero(o["observation"][layout["ranges"]] < 1.0)) for o in observations]
     model = env.unwrapped.kinematic_model
+    fans = env.unwrapped.sensor_geometry["ranges"]
     qs = [o["observation"][layout["q"]].astype(np.float64) for o in observations]
 
     def per_call(fn, items) -> float:
@@ -108,12 +109,12 @@ def bench(args: argparse.Namespace) -> None:
 
     t_predict = per_call(policy.predict, observations)
     t_kinematics = per_call(model.points_and_jacobians, qs)
-    t_kinematics_rays = per_call(model.evaluate, qs)
+    t_kinematics_rays = per_call(lambda q: fans.directions(model.points_and_jacobians(q)[2]), qs)
     with_hits = [o for o, h in zip(observations, hits) if h > 0]
     without_hits = [o for o, h in zip(observations, hits) if h == 0]
     t_hits = per_call(policy.predict, with_hits) if with_hits else float("nan")
     t_free = per_call(policy.predict, without_hits) if without_hits else float("nan")
-    print(f"robot={args.robot} n_sensors={model.n_sensors} rays_per_sensor={model.rays_per_sensor} "
+    print(f"robot={args.robot} n_sensors={model.n_sensors} rays_per_sensor={fans.rays_per_sensor} "
           f"observations={len(observations)} (ray hits per observation: mean {np.mean(hits):.1f}, "
           f"max {max(hits)}, with hits {np.mean(np.array(hits) > 0):.0%})")
     load = os.getloadavg()
@@ -123,7 +124,7 @@ def bench(args: argparse.Namespace) -> None:
     print(f"  on observations with ray hits: {t_hits:.1f} us, without: {t_free:.1f} us")
     print(f"  of which KinematicModel.points_and_jacobians (the policy's kinematics): {t_kinematics:.1f} us per call")
     print(f"  controller without kinematics: {t_predict - t_kinematics:.1f} us per call")
-    print(f"  KinematicModel.evaluate (with every ray direction, what the environment calls): "
+    print(f"  points, Jacobians and every ray direction (what the environment's sensing computes): "
           f"{t_kinematics_rays:.1f} us per call")
     numba_import, first_call = startup_cost()
     print(f"once per process: import numba {numba_import:.2f} s, first predict (loading the cached "

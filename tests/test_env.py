@@ -80,7 +80,7 @@ def test_observation_holds_no_obstacle_positions(make_env):
     assert set(obs) == {"observation", "achieved_goal", "desired_goal"}
     # Moving the obstacles' true positions (same sensor readings: all rays miss) leaves the
     # observation unchanged: nothing in it encodes them.
-    np.testing.assert_allclose(obs["achieved_goal"], u.kinematic_model.evaluate(obs["observation"][:7].astype(float)).x_ee, atol=1e-4)
+    np.testing.assert_allclose(obs["achieved_goal"], u.kinematic_model.kinematic_state(obs["observation"][:7].astype(float)).x_ee, atol=1e-4)
 
 
 def test_rays_never_report_the_arm(make_env):
@@ -96,8 +96,8 @@ def test_sensor_reading_against_a_sphere_at_a_known_distance(make_env):
     env = make_env(scenario="empty", randomize_dynamics=False, settle_time=0.0)
     u = env.unwrapped
     q = np.array(u.robot.home)
-    state = u.kinematic_model.evaluate(q)
-    x_e, d = state.x_ee, state.ray_directions[-1, 0]
+    state = u.kinematic_model.kinematic_state(q)
+    x_e, d = state.x_ee, u.sensor_geometry["ranges"].directions(state.rotations)[-1, 0]
     radius, gap = 0.05, 0.2
     centre = x_e + (gap + radius) * d
     obs, _ = env.reset(seed=0, options={"goal": [0.5, 0.0, 0.5], "q_start": q, "obstacles": [sphere(centre, radius)]})
@@ -113,7 +113,7 @@ def test_forced_contact_sets_collision_and_terminates(make_env):
     env = make_env(scenario="empty", settle_time=0.0)
     u = env.unwrapped
     q = np.array(u.robot.home)
-    x_mid = u.kinematic_model.evaluate(q).x_points[3]  # a point on the arm's body
+    x_mid = u.kinematic_model.kinematic_state(q).x_points[3]  # a point on the arm's body
     env.reset(seed=0, options={"goal": [0.5, 0.0, 0.5], "q_start": q, "obstacles": [sphere(x_mid, 0.1)]})
     _, reward, terminated, truncated, info = env.step(np.zeros(7, dtype=np.float32))
     assert info["collision"] and terminated
@@ -127,7 +127,7 @@ def test_clearance_is_the_true_distance(make_env):
     _, _, _, _, info = env.step(np.zeros(7, dtype=np.float32))
     # Straight above the base: the arm's topmost surface is below its end-effector point; the
     # distance must be positive and at most the distance from x_e to the sphere's surface.
-    top = u.kinematic_model.evaluate(u.sim.joint_state()[0]).x_points
+    top = u.kinematic_model.kinematic_state(u.sim.joint_state()[0]).x_points
     upper_bound = np.linalg.norm(top - np.array([0.0, 0.0, 2.0]), axis=1).min() - 0.1
     assert 0 < info["min_clearance"] <= upper_bound + 1e-6
 

@@ -4,7 +4,7 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from nav_gym.kinematics import KinematicModel, fibonacci_sphere
+from nav_gym.kinematics import KinematicModel
 from nav_gym.robots import ROBOTS
 
 
@@ -24,7 +24,7 @@ def _movable(body, client):
 
 def test_end_effector_and_jacobian_match_pybullet(robot_and_client):
     robot, client, body = robot_and_client
-    model = KinematicModel(robot, 8, 16, 0.3)
+    model = KinematicModel(robot, 8)
     links = [p.getJointInfo(body, j, physicsClientId=client)[12].decode() for j in range(p.getNumJoints(body, physicsClientId=client))]
     ee = links.index(robot.ee_link)
     movable = _movable(body, client)
@@ -33,7 +33,7 @@ def test_end_effector_and_jacobian_match_pybullet(robot_and_client):
         q = rng.uniform(model.joint_lower, model.joint_upper)
         for k, j in enumerate(robot.arm_joints):
             p.resetJointState(body, j, q[k], physicsClientId=client)
-        state = model.evaluate(q)
+        state = model.kinematic_state(q)
         link = p.getLinkState(body, ee, computeForwardKinematics=1, physicsClientId=client)
         R = np.array(p.getMatrixFromQuaternion(link[5])).reshape(3, 3)
         np.testing.assert_allclose(state.x_ee, np.array(link[4]) + R @ np.array(robot.ee_offset), atol=1e-6)
@@ -45,23 +45,23 @@ def test_end_effector_and_jacobian_match_pybullet(robot_and_client):
 
 @pytest.mark.parametrize("name", sorted(ROBOTS))
 def test_jacobians_match_finite_differences(name):
-    model = KinematicModel(ROBOTS[name], 10, 8, 0.3)
+    model = KinematicModel(ROBOTS[name], 10)
     q = np.random.default_rng(0).uniform(model.joint_lower, model.joint_upper)
-    state = model.evaluate(q)
+    state = model.kinematic_state(q)
     h = 1e-6
     for k in range(model.n_joints):
         dq = np.zeros(model.n_joints)
         dq[k] = h
-        fd = (model.evaluate(q + dq).x_points - model.evaluate(q - dq).x_points) / (2 * h)
+        fd = (model.kinematic_state(q + dq).x_points - model.kinematic_state(q - dq).x_points) / (2 * h)
         np.testing.assert_allclose(state.jacobians[:, :, k], fd, atol=1e-7)
 
 
 @pytest.mark.parametrize("name", sorted(ROBOTS))
 def test_detection_points_are_equidistant_along_the_arm_and_end_on_the_end_effector(name):
     robot = ROBOTS[name]
-    model = KinematicModel(robot, 8, 8, 0.3)
+    model = KinematicModel(robot, 8)
     q0 = np.zeros(robot.n_joints)
-    points = model.evaluate(q0).x_points
+    points = model.kinematic_state(q0).x_points
     np.testing.assert_allclose(points[-1], model.end_effector(q0), atol=1e-12)
     # Arc length along the joint-origin polyline from the shoulder, recomputed here.
     _, origins = model.frames(q0)
@@ -85,32 +85,8 @@ def test_detection_points_are_equidistant_along_the_arm_and_end_on_the_end_effec
     np.testing.assert_allclose([arc_length(x) for x in points], expected, atol=1e-9)
 
 
-def test_ray_directions_are_unit_and_rotate_with_their_link():
-    model = KinematicModel(ROBOTS["kuka_iiwa"], 4, 20, 0.3)
-    q = np.zeros(7)
-    d0 = model.evaluate(q).ray_directions
-    np.testing.assert_allclose(np.linalg.norm(d0, axis=-1), 1.0, atol=1e-12)
-    q[0] = 0.7  # the base joint turns every link about the vertical axis
-    d1 = model.evaluate(q).ray_directions
-    c, s = np.cos(0.7), np.sin(0.7)
-    Rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-    np.testing.assert_allclose(d1, d0 @ Rz.T, atol=1e-12)
-    directions = fibonacci_sphere(200)
-    assert abs(directions.mean(axis=0)).max() < 0.02  # near-uniform: no preferred direction
-
-
-def test_hit_points_from_ranges():
-    model = KinematicModel(ROBOTS["kuka_iiwa"], 3, 5, 0.4)
-    state = model.evaluate(np.zeros(7))
-    ranges = np.full((3, 5), 1.0)
-    ranges[1, 2] = 0.25
-    points, mask = model.hit_points(state, ranges)
-    assert mask.sum() == 1 and mask[1, 2]
-    np.testing.assert_allclose(points[1, 2], state.x_points[1] + 0.1 * state.ray_directions[1, 2], atol=1e-12)
-
-
 def test_inverse_kinematics_reaches_a_reachable_point():
-    model = KinematicModel(ROBOTS["kuka_iiwa"], 8, 8, 0.3)
+    model = KinematicModel(ROBOTS["kuka_iiwa"], 8)
     q_true = np.array([0.3, 0.6, -0.2, -1.1, 0.1, 0.8, 0.0])
     target = model.end_effector(q_true)
     q, residual = model.inverse_kinematics(target, np.array(ROBOTS["kuka_iiwa"].home))

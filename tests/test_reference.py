@@ -33,7 +33,7 @@ def home_state(env: gym.Env):
     """Returns (q_home, kinematic state at q_home) of the env's robot."""
     u = env.unwrapped
     q = np.asarray(u.robot.home, dtype=np.float64)
-    return q, u.kinematic_model.evaluate(q)
+    return q, u.kinematic_model.kinematic_state(q)
 
 
 def obstacle_near_arm(env: gym.Env, point: int = 4, offset=(0.0, 0.18, 0.0), radius: float = 0.08):
@@ -131,10 +131,11 @@ def test_rebuilt_hit_points_equal_simulator_ray_hits(env, sensed) -> None:
     rebuilt = policy.obstacle_points(q, ranges)  # the code path predict() uses
 
     # Cast the same rays ourselves in the sensing world (origins and directions from the model).
-    state = u.kinematic_model.evaluate(q)
-    origins = np.broadcast_to(state.x_points[:, None, :], state.ray_directions.shape).reshape(-1, 3)
-    ends = origins + u.config.sensor_range_max * state.ray_directions.reshape(-1, 3)
-    results = u.sensors.client.rayTestBatch(origins.tolist(), ends.tolist())
+    state = u.kinematic_model.kinematic_state(q)
+    directions = u.sensor_geometry["ranges"].directions(state.rotations)
+    origins = np.broadcast_to(state.x_points[:, None, :], directions.shape).reshape(-1, 3)
+    ends = origins + u.config.sensor_range_max * directions.reshape(-1, 3)
+    results = u.sensing_world.client.rayTestBatch(origins.tolist(), ends.tolist())
     hits = np.array([r[3] for r in results if r[0] >= 0])
     hit_mask = np.array([r[0] >= 0 for r in results])
 
@@ -278,8 +279,8 @@ def test_evaluate_policy_runs_on_a_dummy_vec_env() -> None:
 FORBIDDEN = [
     "getBasePositionAndOrientation", "getClosestPoints", "getContactPoints", "getDynamicsInfo",
     "calculateMassMatrix", "calculateInverseDynamics", "getJointState", "getLinkState", "rayTest",
-    "import pybullet", "nav_gym.sim", "nav_gym.scenes", "nav_gym.obstacles", "nav_gym.sensors",
-    ".scene", ".dynamics", ".sim.", ".sim)", ".sensors", "min_clearance", "in_contact", "_q", "_kin_state",
+    "import pybullet", "nav_gym.sim", "nav_gym.scenes", "nav_gym.obstacles", "nav_gym.sensors", "nav_gym.sensing_world",
+    ".scene", ".dynamics", ".sim.", ".sim)", ".sensors", ".sensing_world", "min_clearance", "in_contact", "_q", "_kin_state",
 ]
 
 
@@ -299,8 +300,8 @@ def test_policy_depends_only_on_the_observation(env, sensed) -> None:
     before, _ = policy.predict(frozen)
     # Move the true obstacle in both worlds, and then start an entirely different episode.
     u = env.unwrapped
-    (body,) = u.sensors.obstacle_ids
-    u.sensors.client.resetBasePositionAndOrientation(body, [0.0, 0.0, 3.0], [0, 0, 0, 1])
+    (body,) = u.sensing_world.obstacle_ids
+    u.sensing_world.client.resetBasePositionAndOrientation(body, [0.0, 0.0, 3.0], [0, 0, 0, 1])
     for ob in u.sim.obstacle_ids:
         u.sim.client.resetBasePositionAndOrientation(ob, [0.0, 0.0, 3.0], [0, 0, 0, 1])
     after_move, _ = policy.predict(copy.deepcopy(frozen))
@@ -310,7 +311,7 @@ def test_policy_depends_only_on_the_observation(env, sensed) -> None:
     np.testing.assert_array_equal(before, after_reset)
     # and it keeps no handle on the environment
     held = [type(v).__name__ for v in vars(policy).values()]
-    assert not any(name in ("RedundantArmNavEnv", "Simulation", "RaySensors", "Scene") for name in held)
+    assert not any(name in ("RedundantArmNavEnv", "Simulation", "SensingWorld", "RangeSensor", "Scene") for name in held)
 
 
 # ----------------------------------------------------------------------------

@@ -57,7 +57,7 @@ def composed(policy: ReferencePolicy, obs: dict) -> np.ndarray:
     cfg, layout = policy.config, policy.observation_layout
     q = obs["observation"][layout["q"]].astype(np.float64)
     ranges = obs["observation"][layout["ranges"]].astype(np.float64)
-    state = policy.kinematic_model.evaluate(q)
+    state = policy.kinematic_model.kinematic_state(q)
     x_o = policy.obstacle_points(q, ranges, state)
     beta = beta_and_gradient(state.x_points, x_o, policy.x_w, policy.r_w, policy.r_s_min, policy.r_s_max)
     x_e, goal = state.x_ee, obs["desired_goal"].astype(np.float64)
@@ -184,7 +184,7 @@ def test_a_contact_at_the_link_surface_gives_beta_i_zero() -> None:
         q = np.asarray(v1.unwrapped.robot.home)
         model1, model0 = v1.unwrapped.kinematic_model, v0.unwrapped.kinematic_model
         vertices = model1.collision_vertices(q)
-        axis_points = model0.evaluate(q).x_points
+        axis_points = model0.kinematic_state(q).x_points
         far = np.linalg.norm(vertices[:, None] - axis_points[None], axis=2).min(axis=1)
         k = int(np.argmax(far))
         assert far[k] > v0.unwrapped.config.sensor_range_min
@@ -211,7 +211,7 @@ def test_null_space_budget_keeps_the_task_speed_and_stays_in_the_box() -> None:
     env = gym.make(nav_gym.ENV_ID_V0, scenario="sparse")  # a geometry placed for v0's axis layout
     try:
         q = np.asarray(env.unwrapped.robot.home)
-        state = env.unwrapped.kinematic_model.evaluate(q)
+        state = env.unwrapped.kinematic_model.kinematic_state(q)
         goal = state.x_ee + np.array([0.0, 0.3, -0.1])
         obstacle = sphere(state.x_points[4] + np.array([0.0, 0.30, 0.0]), 0.05)  # in range, beta_i about 0.6
         obs, _ = env.reset(seed=0, options={"goal": goal, "q_start": q, "obstacles": [obstacle]})

@@ -10,7 +10,8 @@ import pytest
 
 import nav_gym
 from nav_gym.config import EnvConfig
-from nav_gym.kinematics import KinematicModel, fibonacci_hemisphere
+from nav_gym.kinematics import KinematicModel
+from nav_gym.ray_sensor import RayFans, fibonacci_hemisphere
 from nav_gym.robots import ROBOTS
 from nav_gym.sensor_layout import covering_distance, farthest_point_cover, read_mesh_vertices
 
@@ -18,8 +19,8 @@ SURFACE = {"sensor_layout": "surface", "n_sensors": 48, "rays_per_sensor": 16, "
 """The surface layout's documented settings (README); r_s,min stays the default."""
 
 
-def surface_model(name: str, n_sensors: int = SURFACE["n_sensors"], rays: int = 8) -> KinematicModel:
-    return KinematicModel(ROBOTS[name], n_sensors, rays, 0.35, layout="surface")
+def surface_model(name: str, n_sensors: int = SURFACE["n_sensors"]) -> KinematicModel:
+    return KinematicModel(ROBOTS[name], n_sensors, layout="surface")
 
 
 @pytest.mark.parametrize("name", sorted(ROBOTS))
@@ -30,7 +31,7 @@ def test_every_vertex_is_within_the_covering_distance_in_every_configuration(nam
     for _ in range(3):
         q = rng.uniform(model.joint_lower, model.joint_upper)
         vertices = model.collision_vertices(q)
-        points = model.evaluate(q).x_points
+        points = model.kinematic_state(q).x_points
         nearest = np.linalg.norm(vertices[:, None, :] - points[None, :, :], axis=2).min(axis=1)
         assert nearest.max() <= model.covering_distance + 1e-9
 
@@ -61,7 +62,7 @@ def test_surface_points_lie_on_pybullets_collision_geometry(name: str) -> None:
             p.resetJointState(body, j, q[k], physicsClientId=client)
         for j, value in robot.held_joints:
             p.resetJointState(body, j, value, physicsClientId=client)
-        for x in model.evaluate(q).x_points[:-1]:
+        for x in model.kinematic_state(q).x_points[:-1]:
             p.resetBasePositionAndOrientation(probe, x.tolist(), [0, 0, 0, 1], physicsClientId=client)
             closest = p.getClosestPoints(body, probe, 0.1, physicsClientId=client)
             # on the surface: within PyBullet's collision margin and mesh hull of it, not inside the link axis
@@ -72,16 +73,18 @@ def test_surface_points_lie_on_pybullets_collision_geometry(name: str) -> None:
 
 @pytest.mark.parametrize("name", sorted(ROBOTS))
 def test_surface_fans_look_outward_and_the_end_effector_sees_all_round(name: str) -> None:
-    model = surface_model(name, rays=16)
-    state = model.evaluate(np.asarray(ROBOTS[name].home))
+    model = surface_model(name)
+    state = model.kinematic_state(np.asarray(ROBOTS[name].home))
+    directions = RayFans(model.mount_normals, 16, 0.35).directions(state.rotations)
     rotations, origins = model.frames(np.asarray(ROBOTS[name].home))
     # every ray of a surface point makes an acute angle with the first ray's hemisphere axis: the
     # fan is a hemisphere (the mean direction is the normal, every ray within 90 degrees of it)
     for i in range(model.n_sensors - 1):
-        normal = state.ray_directions[i].mean(axis=0)
+        normal = directions[i].mean(axis=0)
         normal /= np.linalg.norm(normal)
-        assert np.all(state.ray_directions[i] @ normal > 0.0)
-    assert abs(state.ray_directions[-1].mean(axis=0)).max() < 0.1  # x_e keeps the full sphere
+        assert np.all(directions[i] @ normal > 0.0)
+    assert abs(directions[-1].mean(axis=0)).max() < 0.1  # x_e keeps the full sphere
+    assert np.all(model.mount_normals[-1] == 0.0) and np.allclose(np.linalg.norm(model.mount_normals[:-1], axis=1), 1.0)
     np.testing.assert_allclose(state.x_points[-1], model.end_effector(np.asarray(ROBOTS[name].home)), atol=1e-12)
 
 
@@ -118,7 +121,7 @@ def test_layout_is_validated() -> None:
     with pytest.raises(ValueError, match="n_sensors"):
         EnvConfig(sensor_layout="surface", n_sensors=1)
     with pytest.raises(ValueError, match="layout"):
-        KinematicModel(ROBOTS["panda"], 8, 8, 0.3, layout="ring")
+        KinematicModel(ROBOTS["panda"], 8, layout="ring")
 
 
 def test_both_ids_default_to_the_axis_layout_and_the_surface_is_a_setting() -> None:
@@ -127,10 +130,10 @@ def test_both_ids_default_to_the_axis_layout_and_the_surface_is_a_setting() -> N
     surface = gym.make(nav_gym.ENV_ID, scenario="empty", **SURFACE)
     try:
         q = np.asarray(ROBOTS["kuka_iiwa"].home)
-        axis = KinematicModel(ROBOTS["kuka_iiwa"], 8, 32, 0.35)
+        axis = KinematicModel(ROBOTS["kuka_iiwa"], 8)
         for env in (v0, v1):
             assert env.unwrapped.config.sensor_layout == "axis" and env.unwrapped.kinematic_model.layout == "axis"
-            np.testing.assert_array_equal(env.unwrapped.kinematic_model.evaluate(q).x_points, axis.evaluate(q).x_points)
+            np.testing.assert_array_equal(env.unwrapped.kinematic_model.kinematic_state(q).x_points, axis.kinematic_state(q).x_points)
         model = surface.unwrapped.kinematic_model
         assert model.layout == "surface" and model.covering_distance <= surface.unwrapped.config.sensor_range_min
         obs, _ = surface.reset(seed=0)

@@ -1,15 +1,32 @@
-"""Ray sensors against geometry computed by hand."""
+"""The sensors: rays cast in the sensing world against geometry computed by hand, the ray fans'
+geometry, and the seam (a sensor type registered by name, the observation assembled from the
+sensors' own spaces)."""
 
+import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium import spaces
 
+import nav_gym
+from nav_gym.config import EnvConfig
+from nav_gym.kinematics import KinematicModel
 from nav_gym.obstacles import box, sphere
-from nav_gym.sensors import MAX_RAYS_PER_BATCH, RaySensors
+from nav_gym.ray_sensor import RangeSensor, RayFans, fibonacci_sphere
+from nav_gym.robots import ROBOTS
+from nav_gym.sensing_world import MAX_RAYS_PER_BATCH, SensingWorld
+from nav_gym.sensors import SENSOR_TYPES, Sensor
+
+
+class _World(SensingWorld):
+    """The sensing world with rays of 0.4 m, as the hand computations below assume."""
+
+    def cast(self, origins, directions, length=0.4):
+        return super().cast(origins, directions, length)
 
 
 @pytest.fixture
 def sensors():
-    s = RaySensors(range_max=0.4)
+    s = _World()
     yield s
     s.close()
 
@@ -65,8 +82,10 @@ def test_no_obstacles_reads_one(sensors):
 
 
 def test_noise_and_dropout_touch_only_hits_and_are_seeded():
-    s = RaySensors(range_max=0.4, noise_std=0.01, dropout=0.2)
+    config = EnvConfig(sensor_range_max=0.4, sensor_noise_std=0.01, sensor_dropout=0.2)
+    world = SensingWorld()
     try:
+        s = RangeSensor(config, KinematicModel(ROBOTS["kuka_iiwa"], config.n_sensors), world)
         ranges = np.where(np.arange(4000) % 2 == 0, 0.5, 1.0)
         a = s.corrupt(ranges, np.random.default_rng(1))
         b = s.corrupt(ranges, np.random.default_rng(1))
@@ -78,4 +97,105 @@ def test_noise_and_dropout_touch_only_hits_and_are_seeded():
         np.testing.assert_allclose(np.std(hits[~dropped] - 0.5) * 0.4, 0.01, rtol=0.1)
         assert np.all((a >= 0) & (a <= 1))
     finally:
-        s.close()
+        world.close()
+
+
+# ----------------------------------------------------------------------------- the ray fans
+
+
+def test_ray_directions_are_unit_and_rotate_with_their_link():
+    model = KinematicModel(ROBOTS["kuka_iiwa"], 4)
+    fans = RayFans(model.mount_normals, 20, 0.3)
+    q = np.zeros(7)
+    d0 = fans.directions(model.kinematic_state(q).rotations)
+    np.testing.assert_allclose(np.linalg.norm(d0, axis=-1), 1.0, atol=1e-12)
+    q[0] = 0.7  # the base joint turns every link about the vertical axis
+    d1 = fans.directions(model.kinematic_state(q).rotations)
+    c, s = np.cos(0.7), np.sin(0.7)
+    Rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    np.testing.assert_allclose(d1, d0 @ Rz.T, atol=1e-12)
+    directions = fibonacci_sphere(200)
+    assert abs(directions.mean(axis=0)).max() < 0.02  # near-uniform: no preferred direction
+
+
+def test_hit_points_from_ranges():
+    model = KinematicModel(ROBOTS["kuka_iiwa"], 3)
+    fans = RayFans(model.mount_normals, 5, 0.4)
+    state = model.kinematic_state(np.zeros(7))
+    ranges = np.full((3, 5), 1.0)
+    ranges[1, 2] = 0.25
+    points, mask = fans.ray_points(state.x_points, state.rotations, ranges)
+    assert mask.sum() == 1 and mask[1, 2]
+    expected = state.x_points[1] + 0.1 * fans.directions(state.rotations)[1, 2]
+    np.testing.assert_allclose(points[1, 2], expected, atol=1e-12)
+    # the compiled path of controllers gives the hit points alone, the same ones
+    np.testing.assert_allclose(fans.hit_points(state.x_points, state.rotations, ranges.ravel()), [expected],
+                               atol=1e-12)
+
+
+# ----------------------------------------------------------------------------- the seam
+
+
+class NearestRange(Sensor):
+    """A sensor type of the tests' own: per detection point, the smallest range of its fan."""
+
+    def __init__(self, config, kinematic_model, world):
+        self.geometry = RayFans(kinematic_model.mount_normals, config.rays_per_sensor, config.sensor_range_max)
+        self.space = spaces.Box(0.0, 1.0, shape=(kinematic_model.n_sensors,), dtype=np.float32)
+        self.world = world
+
+    def read(self, x_points, rotations, rng):
+        fans = self.geometry
+        return self.world.cast(x_points[:, None, :], fans.directions(rotations), fans.sensor_range_max).min(axis=1)
+
+
+def test_sensor_names_are_checked_against_the_registry():
+    assert EnvConfig().sensors == ("ranges",) and set(EnvConfig().sensors) <= set(SENSOR_TYPES)
+    with pytest.raises(ValueError, match="sensors"):
+        EnvConfig(sensors=("sonar",))
+    with pytest.raises(ValueError, match="sensors"):
+        EnvConfig(sensors=("ranges", "ranges"))
+
+
+def test_a_registered_sensor_type_joins_the_observation_with_its_own_space(monkeypatch):
+    monkeypatch.setitem(SENSOR_TYPES, "nearest", f"{__name__}:NearestRange")
+    env = gym.make(nav_gym.ENV_ID, scenario="cluttered", sensors=("ranges", "nearest"), n_sensors=6, rays_per_sensor=8)
+    try:
+        u = env.unwrapped
+        n, nd = u.robot.n_joints, 6
+        layout = u.observation_layout
+        assert list(layout) == ["q", "dq", "ranges", "nearest"]
+        assert layout["ranges"] == slice(2 * n, 2 * n + nd * 8)
+        assert layout["nearest"] == slice(2 * n + nd * 8, 2 * n + nd * 9)
+        box_ = u.observation_space["observation"]
+        assert box_.shape == (2 * n + nd * 9,)
+        assert np.all(box_.low[layout["nearest"]] == 0.0) and np.all(box_.high[layout["nearest"]] == 1.0)
+        assert isinstance(u.sensor_geometry["nearest"], RayFans)
+        seen = 0
+        for seed in range(3):
+            obs, _ = env.reset(seed=seed)
+            for _ in range(5):
+                flat = obs["observation"]
+                assert box_.contains(flat)
+                ranges = flat[layout["ranges"]].reshape(nd, 8)
+                np.testing.assert_array_equal(flat[layout["nearest"]], ranges.min(axis=1))
+                seen += int(np.any(ranges < 1.0))
+                obs, *_ = env.step(env.action_space.sample())
+        assert seen > 0  # some reading saw an obstacle, so the comparison above was not all ones
+    finally:
+        env.close()
+
+
+def test_without_sensors_the_observation_is_proprioception_alone():
+    env = gym.make(nav_gym.ENV_ID, scenario="empty", sensors=())
+    try:
+        obs, _ = env.reset(seed=0)
+        n = env.unwrapped.robot.n_joints
+        assert obs["observation"].shape == (2 * n,) and list(env.unwrapped.observation_layout) == ["q", "dq"]
+    finally:
+        env.close()
+
+
+def test_a_sensor_without_read_says_so():
+    with pytest.raises(NotImplementedError, match="read"):
+        Sensor().read(np.zeros((1, 3)), np.eye(3)[None], np.random.default_rng(0))

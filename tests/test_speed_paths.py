@@ -10,12 +10,12 @@ import pybullet as p
 import pytest
 
 import nav_gym
-import nav_gym.sensors
+import nav_gym.sensing_world
 import nav_gym.sim
 from nav_gym.actuation import RiseController
 from nav_gym.obstacles import box, sphere
 from nav_gym.robots import ROBOTS
-from nav_gym.sensors import RaySensors
+from nav_gym.sensing_world import SensingWorld
 from nav_gym.sim import DynamicsParameters, Simulation
 from nav_gym.versions import V0_SETTINGS
 
@@ -39,7 +39,7 @@ def _rollout(env, seed, steps=12, scale=1.0):
 def test_same_seed_and_actions_give_the_same_rollout_whatever_ran_before(env_id, robot, monkeypatch):
     # A small rebuild threshold, so that the used environment's history crosses a full rebuild too.
     monkeypatch.setattr(nav_gym.sim, "MAX_SHAPES_BEFORE_REBUILD", 25)
-    monkeypatch.setattr(nav_gym.sensors, "MAX_SHAPES_BEFORE_REBUILD", 25)
+    monkeypatch.setattr(nav_gym.sensing_world, "MAX_SHAPES_BEFORE_REBUILD", 25)
     fresh = gym.make(env_id, robot=robot, scenario="cluttered")
     used = gym.make(env_id, robot=robot, scenario="cluttered")
     other = gym.make(env_id, robot=robot, scenario="shelf")
@@ -166,7 +166,7 @@ def test_armature_adds_to_each_joints_own_inertia(robot):
 
 
 def test_ray_pruning_reads_what_casting_every_ray_reads():
-    sensors = RaySensors(range_max=0.35)
+    sensors = SensingWorld()
     try:
         rng = np.random.default_rng(0)
         sensors.set_obstacles([sphere((0.5, 0.0, 0.4), 0.08), box((0.3, 0.3, 0.5), (0.05, 0.1, 0.04), yaw=0.6),
@@ -174,7 +174,7 @@ def test_ray_pruning_reads_what_casting_every_ray_reads():
         origins = rng.uniform((0.0, -0.5, 0.1), (0.8, 0.5, 0.8), size=(40, 1, 3))
         directions = rng.normal(size=(40, 64, 3))
         directions /= np.linalg.norm(directions, axis=2, keepdims=True)
-        pruned = sensors.cast(origins, directions)
+        pruned = sensors.cast(origins, directions, 0.35)
         starts = np.broadcast_to(origins, directions.shape).reshape(-1, 3)
         ends = starts + 0.35 * directions.reshape(-1, 3)
         every = np.array([r[2] if r[0] >= 0 else 1.0 for r in sensors.client.rayTestBatch(
