@@ -178,9 +178,6 @@ class KinematicModel:
         x, y, z = self._axes.T
         zero = np.zeros_like(x)
         K = np.stack([np.stack([zero, -z, y], -1), np.stack([z, zero, -x], -1), np.stack([-y, x, zero], -1)], 1)
-        self._K = K
-        self._K2 = K @ K
-        self._eye = np.eye(3)
         n = len(pre_R)
         self._local_T = np.zeros((n + 1, 4, 4))
         self._local_T[:, 3, 3] = 1.0
@@ -190,7 +187,7 @@ class KinematicModel:
         # R_k(q) = pre_R_k (I + sin q_k K_k + (1 - cos q_k) K_k^2) (Rodrigues), split into three constants
         self._rod_A = self._pre_R.copy()
         self._rod_B = self._pre_R @ K
-        self._rod_C = self._pre_R @ self._K2
+        self._rod_C = self._pre_R @ (K @ K)
 
     def _world(self, q: np.ndarray) -> np.ndarray:
         """Returns the world transforms (n+1, 4, 4) of the frames at q (float64 (n,), unchecked)."""
