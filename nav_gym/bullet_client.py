@@ -4,8 +4,10 @@
 its ``physicsClientId`` to every function called through it, so no call in ``nav_gym`` names the
 client. It binds a function at every attribute access (``getattr`` on the module, a builtin check
 and a ``functools.partial``: about 4 us, four times the cost of the call itself on our small
-queries); :class:`BulletClient` keeps each bound function after its first access, so the physics
-step path (about 80 calls per control step) costs what the unwrapped calls cost.
+queries); :class:`BulletClient` keeps each bound function after its first access. A call through
+it then costs what the unwrapped call costs when it passes only positional arguments, and about
+1 us more when it passes keywords of its own (``functools.partial`` merges them with the client
+id), so calls on the physics step path pass their arguments by position where PyBullet allows it.
 
 Inherited behaviour the environment relies on: ``disconnect()`` marks the client closed, and a
 client garbage-collected while still connected disconnects itself, but only in the process that

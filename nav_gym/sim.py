@@ -317,7 +317,7 @@ class Simulation:
     # ----------------------------------------------------------------- ground truth
     def in_contact(self) -> bool:
         """Returns True when the arm touches any obstacle (PyBullet contact points)."""
-        return len(self.client.getContactPoints(bodyA=self.robot_id)) > 0
+        return len(self.client.getContactPoints(self.robot_id)) > 0  # bodyA; positional, which the client passes on at no extra cost
 
     def min_clearance(self, max_distance: float) -> float:
         """Returns the true minimum distance (m) between the arm and the obstacles, capped at
