@@ -1,5 +1,7 @@
 """The Gymnasium environment: API checks, determinism, ground truth, actuation modes, bad input."""
 
+import pickle
+
 import gymnasium as gym
 import numpy as np
 import pybullet as p
@@ -254,6 +256,20 @@ def test_close_twice_and_render(make_env):
     assert env.metadata["render_fps"] == env.unwrapped.config.control_frequency
     env.close()
     env.close()
+
+
+def test_the_worlds_clients_are_bound_once_refuse_pickling_and_close_both_worlds(make_env):
+    env = make_env(scenario="empty")
+    u = env.unwrapped
+    clients = [u.sim.client, u.sensing_world.client]
+    ids = [c._client for c in clients]
+    assert ids[0] != ids[1] and all(p.isConnected(physicsClientId=i) for i in ids)
+    # a function bound through a client is kept, so the step path does not rebind it per call
+    assert u.sim.client.stepSimulation is u.sim.client.stepSimulation
+    with pytest.raises(TypeError, match="build the environment in the worker"):
+        pickle.dumps(u.sim.client)
+    env.close()
+    assert not any(p.isConnected(physicsClientId=i) for i in ids)
 
 
 def test_panda_runs(make_env):
