@@ -81,7 +81,7 @@ def _range(name: str, value: tuple[float, float], lowest: float = -math.inf) -> 
 
 
 def _choice(name: str, value: str, allowed) -> None:
-    if (name, value) in RENAMED_VALUES:
+    if isinstance(value, str) and (name, value) in RENAMED_VALUES:
         raise ValueError(f"{name}={value!r} is now {name}={RENAMED_VALUES[name, value]!r}")
     if not isinstance(value, str) or value not in allowed:
         raise ValueError(f"{name} must be one of {list(allowed)}, got {value!r}")
@@ -161,7 +161,8 @@ class EnvConfig:
         _choice("control_mode", self.control_mode, CONTROL_MODES)
         _choice("inner_loop", self.inner_loop, INNER_LOOPS)
         _choice("reward_type", self.reward_type, REWARD_TYPES)
-        if not isinstance(self.sensors, (tuple, list)) or len(set(self.sensors)) != len(self.sensors):
+        if (not isinstance(self.sensors, (tuple, list)) or not all(isinstance(v, str) for v in self.sensors)
+                or len(set(self.sensors)) != len(self.sensors)):
             raise ValueError(f"sensors must be a tuple of distinct names from {list(SENSOR_TYPES)}, "
                              f"got {self.sensors!r}")
         for name in self.sensors:

@@ -155,6 +155,9 @@ def test_sensor_names_are_checked_against_the_registry():
         EnvConfig(sensors=("sonar",))
     with pytest.raises(ValueError, match="sensors"):
         EnvConfig(sensors=("ranges", "ranges"))
+    for bad in ("ranges", (["ranges"],), None):
+        with pytest.raises(ValueError, match="sensors"):
+            EnvConfig(sensors=bad)
 
 
 def test_a_registered_sensor_type_joins_the_observation_with_its_own_space(monkeypatch):
