@@ -2,8 +2,8 @@
 
 The sources (*.py, *.sh, *.toml) and the notes in docs/ are scanned for repo-relative paths
 (``docs/...``, ``scripts/...``, ``results/...``, ``tests/...`` and the packages): each must exist
-(a glob must match; a template such as ``results/reference_suite/<version>`` must exist up to its
-first placeholder; an output after ``--out`` needs only its parent folder). A section cited as
+(a glob must match; a template such as ``results/reference_suite/<version>`` or
+``tests/test_<name>.py`` needs the folders before its first placeholder; an output after ``--out`` needs only its parent folder). A section cited as
 ``docs/x.md's "Heading"`` or ``docs/x.md, "Heading"`` must be a heading of that file (or
 the start of one, as "Trajectory generator (24)" is of "Trajectory generator (24): read as ..."). Paths to
 notes that were never part of the repo (``facts.md``, ``../shared``, a machine's ``/work``
@@ -33,8 +33,8 @@ def _scanned() -> list[Path]:
 
 def _resolves(path: str, output: bool) -> bool:
     placeholder = re.search(r"[{<]", path)
-    if placeholder:
-        return (ROOT / path[:placeholder.start()]).exists()
+    if placeholder:  # the folders before the first placeholder's component must exist
+        return (ROOT / path[:placeholder.start()].rpartition("/")[0]).is_dir()
     if "*" in path:
         return any(ROOT.glob(path))
     if output:
@@ -77,6 +77,7 @@ def test_the_checks_catch_what_they_are_for(tmp_path: Path) -> None:
     assert _resolves("docs/paper-notes.md", output=False)
     assert _resolves("tests/golden/*.csv", output=False) and not _resolves("tests/golden/*.xyz", output=False)
     assert _resolves("results/reference_suite/<version>/x.csv", output=False)
+    assert _resolves("tests/test_<name>_sensor.py", output=False) and not _resolves("nope/<name>.py", output=False)
     assert _resolves("results/go_no_go/new_run", output=True) and not _resolves("results/none/new", output=True)
     assert [m["path"] for m in PATH.finditer("see docs/a.md and scripts/b.py, not mydocs/c.md")] == \
         ["docs/a.md", "scripts/b.py"]
