@@ -226,7 +226,7 @@ def test_nav_gym_never_imports_baselines_or_agents():
             for name in names:
                 assert name.split(".")[0] not in ("baselines", "agents"), f"{path.name} imports {name}"
     code = ("import sys, nav_gym, nav_gym.evaluation, nav_gym.cli, nav_gym.reporting, nav_gym.policies; "
-            "nav_gym.cli.build_parser(); "
+            "nav_gym.cli.commands(); "
             "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('baselines', 'agents')); "
             "print(bad); sys.exit(1 if bad else 0)")
     result = subprocess.run([sys.executable, "-c", code], env=_env(), capture_output=True, text=True, timeout=120)
