@@ -27,7 +27,7 @@ import zipfile
 __all__ = ["CONFIG_NAME", "MODEL_NAME", "VECNORMALIZE_NAME", "REPLAY_BUFFER_NAME", "CHECKPOINTS", "BEST", "BEST_MODEL_NAME", "EVAL",
            "TENSORBOARD", "RUN_MARKERS", "RunFiles", "run_files", "final_files", "checkpoint_files",
            "model_steps", "resume_candidates", "read_config", "describe_unresumable", "holds_run",
-           "is_temporary", "EXPECTED_FILES"]
+           "is_temporary", "EXPECTED_FILES", "default_run_dir"]
 
 CONFIG_NAME = "config.json"
 MODEL_NAME = "model.zip"
@@ -58,6 +58,11 @@ class RunFiles:
     model: str
     vecnormalize: str
     replay_buffer: str
+
+
+def default_run_dir(algo: str, residual: bool, scenario: str, robot: str, seed: int) -> str:
+    """Returns the run directory train uses without --out-dir: ``runs/<algo>_<residual|pure>_<scenario>_<robot>_seed<seed>``."""
+    return os.path.join("runs", f"{algo}_{'residual' if residual else 'pure'}_{scenario}_{robot}_seed{seed}")
 
 
 def is_temporary(name: str) -> bool:

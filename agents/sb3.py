@@ -10,6 +10,7 @@ combined action is exactly the reference's.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -28,7 +29,8 @@ from agents.periodic_evaluation import PeriodicEvaluation
 __all__ = [
     "ALGORITHMS", "HYPERPARAMETERS", "SACHyperparameters", "TD3Hyperparameters", "PPOHyperparameters",
     "PURE_RL_DEFAULTS", "pure_rl_hyperparameters", "algorithm_class", "make_model", "zero_init_residual",
-    "actor_output_layers", "EpisodeMetricsCallback", "make_callbacks", "learner_env", "make_vec_normalize",
+    "actor_output_layers", "EpisodeMetricsCallback", "make_callbacks", "learner_env", "make_training_venv",
+    "make_vec_normalize",
 ]
 
 
@@ -203,6 +205,32 @@ def learner_env(env: gym.Env, *, residual: bool, scale: float, observation: str,
         env = ResidualActionWrapper(env, scale=scale, goal_gate_radius=DEFAULT_GOAL_GATE_RADIUS
                                     if goal_gate_radius is None else goal_gate_radius)
     return FlatObservation(env) if observation == "flat" else env
+
+
+def make_training_venv(env_kwargs: dict, n_envs: int, seed: int, *, residual: bool, scale: float, observation: str,
+                       goal_gate_radius: float) -> VecEnv:
+    """Returns a VecEnv of ``n_envs`` monitored envs (env i seeded ``seed + i``) as the learner sees them
+    (:func:`learner_env`): a SubprocVecEnv when ``n_envs > 1``, whose workers ignore SIGINT/SIGTERM
+    (the main process stops training and saves, :mod:`agents.signals`), else a DummyVecEnv."""
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    from agents.loading import make_env_id
+
+    in_workers = n_envs > 1
+    return make_vec_env(make_env_id(), n_envs=n_envs, seed=seed, env_kwargs=env_kwargs,
+                        vec_env_cls=SubprocVecEnv if in_workers else DummyVecEnv, wrapper_class=_worker_env,
+                        wrapper_kwargs={"residual": residual, "scale": scale, "observation": observation,
+                                        "goal_gate_radius": goal_gate_radius, "in_worker": in_workers})
+
+
+def _worker_env(env: gym.Env, *, in_worker: bool, **learner: Any) -> gym.Env:
+    """Wraps one training env as the learner sees it, in its worker process for a SubprocVecEnv."""
+    from agents.signals import ignore_stop_signals
+
+    if in_worker:
+        ignore_stop_signals()
+    return learner_env(env, **learner)
 
 
 def make_vec_normalize(venv: VecEnv, normalize_reward: bool, gamma: float, training: bool = True) -> VecNormalize:

@@ -30,7 +30,7 @@ from nav_gym.evaluation import DEFAULT_EPISODES, DEFAULT_SEED
 from nav_gym.robots import ROBOTS
 from nav_gym.suites import REFERENCE_POLICIES, SETTINGS
 
-__all__ = ["Method", "METHODS", "StudyConfig", "Task", "plan", "is_done", "read_json", "write_json_atomic"]
+__all__ = ["Method", "METHODS", "StudyConfig", "Task", "plan", "comparable", "is_done", "read_json", "write_json_atomic"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -150,11 +150,13 @@ def env_kwargs(config: StudyConfig, name: str) -> dict[str, Any]:
 
 
 def train_argv(config: StudyConfig, name: str, method: Method, seed: int) -> list[str]:
-    """Returns train.py's arguments of one run, without --out-dir (the task chooses it)."""
+    """Returns ``nav-gym train``'s arguments of one run, without --out-dir (the task chooses it)."""
+    from agents.train_args import canonical_env
     scenario, fields = SETTINGS[name]
     argv = ["--algo", str(method.algo), "--residual" if method.residual else "--no-residual",
             "--scenario", scenario, "--robot", config.robot, "--max-episode-steps", str(config.max_episode_steps),
-            "--env-kwargs", json.dumps(fields, sort_keys=True), "--total-timesteps", str(config.timesteps),
+            *[part for text in canonical_env(fields) for part in ("--env", text)],
+            "--total-timesteps", str(config.timesteps),
             "--seed", str(seed), "--eval-freq", str(config.curve_every), "--eval-episodes", str(config.curve_episodes),
             # A study keeps what it reports: no checkpoints, no replay buffer, no TensorBoard logs.
             "--checkpoint-freq", "0", "--no-save-replay-buffer", "--no-tensorboard", "--no-progress-bar"]
@@ -215,6 +217,25 @@ def write_json_atomic(obj: Any, path: Path) -> None:
     os.replace(tmp, path)
 
 
+def comparable(spec: Any) -> Any:
+    """Returns a task spec as JSON types with its ``train_argv`` replaced by the settings it asks train for
+    (:func:`agents.train_args.settings_of`), so a spec recorded with another spelling of the same arguments
+    (``--env-kwargs '{}'`` before ``--env KEY=VALUE``, options in another order) compares equal."""
+    spec = json.loads(json.dumps(spec))
+    if isinstance(spec, dict) and isinstance(spec.get("train_argv"), list):
+        import contextlib
+        import io
+
+        from agents.train_args import settings_of
+
+        try:
+            with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+                spec["train_argv"] = settings_of(spec["train_argv"])
+        except SystemExit:  # arguments train no longer takes: not the same run as any planned one
+            pass
+    return spec
+
+
 def is_done(out: Path, task: Task) -> bool:
     """Returns True if `task`'s results are in `out` with the same spec.
 
@@ -224,7 +245,7 @@ def is_done(out: Path, task: Task) -> bool:
     saved = read_json(out / task.directory / "result.json")
     if saved is None:
         return False
-    if saved.get("spec") != json.loads(json.dumps(task.spec)):
+    if comparable(saved.get("spec")) != comparable(task.spec):
         raise ValueError(f"{out / task.directory} holds a finished {task.label} made with other settings "
                          f"(its result.json spec differs from the planned one); study folders must hold one study: "
                          "choose another --out, or move that folder away")

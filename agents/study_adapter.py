@@ -1,9 +1,10 @@
 """The study's only contact with training and evaluation: re-point these functions when those interfaces move.
 
-Training is ``train.main(argv)`` called in the task's own process: every study task runs in a
-fresh Ray worker process (``max_calls=1``), which already gives the isolation a subprocess would
-(a crash or an out-of-memory kill ends that worker only, and Ray reports it), without a second
-interpreter start and with train.py's exceptions reaching the task as exceptions.
+Training is ``agents.training.main(argv)`` (``nav-gym train``, ``python train.py``) called in the
+task's own process: every study task runs in a fresh Ray worker process (``max_calls=1``), which
+already gives the isolation a subprocess would (a crash or an out-of-memory kill ends that worker
+only, and Ray reports it), without a second interpreter start and with train's exceptions reaching
+the task as exceptions.
 
 Evaluation uses the public functions of :mod:`nav_gym.evaluation`: ``evaluate`` for the held-out
 episodes, ``open_runner`` + ``run_episode`` to render one episode, and ``PolicySpec`` to label a
@@ -26,14 +27,12 @@ def check_train_argv(argv: list[str]) -> None:
     """Raises ValueError if train.py's parser rejects `argv` (an unknown option, a bad type), before any run starts."""
     import io
 
-    import tyro
-
-    import train as train_script
+    from agents.train_args import parse_argv
 
     stream = io.StringIO()
     try:
         with contextlib.redirect_stdout(stream), contextlib.redirect_stderr(stream):
-            tyro.cli(train_script.Args, args=list(argv))
+            parse_argv(argv)
     except SystemExit:
         raise ValueError(f"train_args: train.py rejects them: {_message(stream.getvalue())}") from None
 
@@ -48,16 +47,16 @@ def _message(text: str) -> str:
 
 
 def train(argv: list[str], log: Path) -> None:
-    """Runs ``train.main(argv)`` with its output appended to `log`; raises RuntimeError on a non-zero exit.
+    """Runs ``agents.training.main(argv)`` with its output appended to `log`; raises RuntimeError on a non-zero exit.
 
     The error's message ends with the last line train.py wrote (its error for a bad argument).
     """
-    import train as train_script
+    from agents.training import main
 
     with open(log, "a", encoding="utf-8") as stream, contextlib.redirect_stdout(stream), \
             contextlib.redirect_stderr(stream):
         try:
-            code = train_script.main(list(argv))
+            code = main(list(argv))
         except SystemExit as exit_:  # tyro rejects an argument with sys.exit: a failure of this run, not of the worker
             code = exit_.code if isinstance(exit_.code, int) else 2
     if code != 0:

@@ -1,16 +1,17 @@
-"""``nav-gym-compare``: run the comparison study (issue 8) on Ray, on this machine or on a cluster.
+"""``nav-gym compare``: run the comparison study (issue 8) on Ray, on this machine or on a cluster.
 
 Examples::
 
-    nav-gym-compare --dry-run                                 # the plan, what is done, the cost estimate
-    nav-gym-compare --out results/comparison                  # the study; stop it any time, rerun to resume
-    nav-gym-compare --address auto --out results/comparison   # the same study on a running Ray cluster
-    nav-gym-compare --settings sparse --methods reference residual_sac --seeds 0 --timesteps 2000 \\
+    nav-gym compare --dry-run                                 # the plan, what is done, the cost estimate
+    nav-gym compare --out results/comparison                  # the study; stop it any time, rerun to resume
+    nav-gym compare --address auto --out results/comparison   # the same study on a running Ray cluster
+    nav-gym compare --settings sparse --methods reference residual_sac --seeds 0 --timesteps 2000 \\
         --eval-episodes 5 --out /tmp/smoke                    # a smoke run
 
-(``python -m agents.study_cli`` is the same command.) Without ``--address`` a local Ray instance
-with one CPU per core (``--cpus`` to change it) runs one task per CPU. Exit status: 0 every task
-done, 1 some task failed twice (the report covers the rest), 2 bad arguments, 130 interrupted.
+(``nav-gym-compare ...`` and ``python -m agents.study_cli ...`` are the same command.) Without
+``--address`` a local Ray instance with one CPU per core (``--cpus`` to change it) runs one task
+per CPU. Exit status: 0 every task done, 1 some task failed twice (the report covers the rest),
+2 bad arguments, 130 interrupted.
 """
 
 from __future__ import annotations
@@ -19,19 +20,22 @@ import dataclasses
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Annotated, Any
 
 import tyro
 
 from agents.study import StudyConfig
+from nav_gym.cli import CommandError
 
-__all__ = ["Args", "main"]
+__all__ = ["Compare", "main"]
 
 
 @dataclasses.dataclass(frozen=True)
-class Args:
-    """Run the comparison study: train the learned methods, evaluate every method, report."""
+class Compare:
+    """Run the comparison study: train the learned methods, evaluate every method, report (stop it at any
+    moment; the same command resumes it)."""
 
-    study: StudyConfig = StudyConfig()
+    study: Annotated[StudyConfig, tyro.conf.OmitArgPrefixes] = StudyConfig()
     """The study (its defaults are issue 8's)."""
     out: Path = Path("results/comparison")
     """Study folder: finished tasks found there are skipped."""
@@ -44,26 +48,50 @@ class Args:
     git_commit: bool = False
     """Commit each task's results to git as it lands (models and logs stay out: .gitignore)."""
 
+    def run(self, process: bool = False) -> int:
+        """Runs (or with --dry-run plans) the study; returns 0, or 1 if some task failed twice."""
+        from agents.study_run import run_study
+
+        try:
+            if self.cpus is not None and self.cpus < 1:
+                raise ValueError(f"--cpus must be an integer >= 1, got {self.cpus}")
+            failed = run_study(self.study, self.out, command=["nav-gym", "compare", *self.argv()],
+                               address=self.address, num_cpus=self.cpus, dry_run=self.dry_run,
+                               git_commit=self.git_commit)
+        except ValueError as error:
+            raise CommandError(str(error)) from None
+        except KeyboardInterrupt:
+            print("nav-gym compare: stopped; finished tasks are kept, run the same command again to resume",
+                  file=sys.stderr)
+            return 130
+        return 1 if failed else 0
+
+    def argv(self) -> list[str]:
+        """Returns the options that differ from the defaults, as the command line that asks for this study."""
+        return [*_options(self.study, StudyConfig()), *_options(self, Compare(), skip=("study",))]
+
+
+def _options(chosen: Any, defaults: Any, skip: Sequence[str] = ()) -> list[str]:
+    argv: list[str] = []
+    for field in dataclasses.fields(chosen):
+        value = getattr(chosen, field.name)
+        if field.name in skip or value == getattr(defaults, field.name):
+            continue
+        flag = f"--{field.name.replace('_', '-')}"
+        if isinstance(value, bool):
+            argv.append(flag if value else f"--no-{flag[2:]}")
+        elif isinstance(value, tuple):
+            argv += [flag, *map(str, value)]
+        else:
+            argv += [flag, str(value)]
+    return argv
+
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Runs the command; returns the exit status."""
-    from agents.study_run import run_study
+    """``nav-gym-compare``: runs ``nav-gym compare`` with `argv` (default: ``sys.argv[1:]``)."""
+    from agents.cli import main as nav_gym
 
-    argv = list(sys.argv[1:] if argv is None else argv)
-    try:
-        args = tyro.cli(Args, args=argv, config=(tyro.conf.OmitArgPrefixes,), description=__doc__.split("\n\n")[0])
-        if args.cpus is not None and args.cpus < 1:
-            raise ValueError(f"cpus must be an integer >= 1, got {args.cpus}")
-        failed = run_study(args.study, args.out, command=["nav-gym-compare", *argv], address=args.address,
-                           num_cpus=args.cpus, dry_run=args.dry_run, git_commit=args.git_commit)
-    except ValueError as error:
-        print(f"nav-gym-compare: error: {' '.join(str(error).split())}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("nav-gym-compare: stopped; finished tasks are kept, run the same command again to resume",
-              file=sys.stderr)
-        return 130
-    return 1 if failed else 0
+    return nav_gym(["compare", *(sys.argv[1:] if argv is None else argv)], process=argv is None)
 
 
 if __name__ == "__main__":

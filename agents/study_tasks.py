@@ -6,7 +6,7 @@ that folder onto the task's directory (:func:`commit`). A run therefore lands at
 ``result.json`` among the files, or not at all, and the same code runs on one machine or on a
 cluster whose nodes share no file system.
 
-A learned task: (1) the run, ``train.main``, whose periodic evaluation (``eval/curve.csv``,
+A learned task: (1) the run, ``agents.training.main``, whose periodic evaluation (``eval/curve.csv``,
 :mod:`agents.periodic_evaluation`) starts at step 0 with the untrained policy (for a residual
 method, exactly the reference); (2) the final model on the held-out episodes. A built-in task is
 (2) only.

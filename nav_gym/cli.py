@@ -149,16 +149,18 @@ def commands() -> dict[str, type]:
     return {"evaluate": Evaluate, "bench": Bench}
 
 
-def run_commands(commands: Mapping[str, type], argv: Sequence[str] | None = None, *, prog: str = PROG,
+def run_commands(commands: Mapping[str, type], argv: Sequence[str] | None = None, *, process: bool | None = None,
+                 prog: str = PROG,
                  description: str = "Set-point navigation of a redundant arm with finite-range sensors.") -> int:
     """Parses `argv` (default ``sys.argv[1:]``) as one of `commands` (name -> command dataclass), runs it and
     returns the exit status: 0 done, 2 a bad argument (one line on stderr), 128 + signal when stopped.
+    `process` (default: `argv` is None) tells the command that it is the process, which exits next.
 
     SIGTERM stops a command as Ctrl-C does (a KeyboardInterrupt), unless the command installs its own handler.
     """
     from nav_gym.runner import Interrupted, SetupError
 
-    process = argv is None
+    process = argv is None if process is None else process
     command = tyro.extras.subcommand_cli_from_dict(dict(commands), prog=prog, description=description,
                                                    args=None if argv is None else list(argv))
     name = next(key for key, cls in commands.items() if isinstance(command, cls))
@@ -192,9 +194,9 @@ def run_commands(commands: Mapping[str, type], argv: Sequence[str] | None = None
             signal.signal(signal.SIGTERM, previous)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def main(argv: Sequence[str] | None = None, process: bool | None = None) -> int:
     """Runs ``evaluate`` or ``bench`` with `argv` (default: ``sys.argv[1:]``); returns the exit status."""
-    return run_commands(commands(), argv)
+    return run_commands(commands(), argv, process=process)
 
 
 if __name__ == "__main__":  # python -m nav_gym.cli: run the imported module, whose classes the commands share

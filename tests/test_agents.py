@@ -343,7 +343,9 @@ def test_evaluate_cli_runs_a_trained_policy(trained_run, tmp_path):
     (["--total-timesteps", "0"], "--total-timesteps must be > 0"),
     (["--n-envs", "-1"], "--n-envs must be > 0"),
     (["--residual-scale", "0"], "--residual-scale must be"),
-    (["--env-kwargs", '{"n_sensors": 0}'], "n_sensors"),
+    (["--env", "n_sensors=0"], "n_sensors"),
+    (["--env", "n_sensors"], "--env expects KEY=VALUE"),
+    (["--env", "robot=panda"], "--env must not set 'robot': use --robot"),
     (["--algo", "ppo", "--buffer-size", "10"], "applies to sac and td3 only"),
 ])
 def test_bad_arguments_exit_2_with_one_line(argv, message, capsys, tmp_path):

@@ -169,10 +169,10 @@ def test_a_closed_env_says_it_is_closed(make_env):
     env.close()  # still fine twice
 
 
-def test_train_refuses_a_string_bool_in_env_kwargs(tmp_path, capsys):
+def test_train_refuses_a_bool_setting_that_means_nothing(tmp_path, capsys):
     import train
 
-    code = train.main(["--env-kwargs", '{"randomize_dynamics": "False"}', "--out-dir", str(tmp_path / "run")])
+    code = train.main(["--env", "randomize_dynamics=maybe", "--out-dir", str(tmp_path / "run")])
     err = capsys.readouterr().err
-    assert code == 2 and "randomize_dynamics must be a bool" in err and len(err.strip().splitlines()) == 1
+    assert code == 2 and "randomize_dynamics must be true or false" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "run").exists()

@@ -27,9 +27,7 @@ TINY = dict(settings=("sparse",), methods=("reference", "residual_sac"), seeds=(
 
 
 def test_default_study_is_issue_8s_and_its_runs_parse_as_train_py_arguments():
-    import tyro
-
-    import train
+    from agents.train_args import parse_argv
 
     config = StudyConfig()
     tasks = plan(config)
@@ -44,7 +42,7 @@ def test_default_study_is_issue_8s_and_its_runs_parse_as_train_py_arguments():
         assert task.spec["robot"] == "kuka_iiwa"
         assert (task.spec["eval_episodes"], task.spec["eval_seed"]) == (100, DEFAULT_SEED)
     for task in runs:
-        args = tyro.cli(train.Args, args=task.spec["train_argv"])
+        args = parse_argv(task.spec["train_argv"])
         method = METHODS[task.method]
         assert (args.algo, args.residual, args.seed, args.scenario) == (method.algo, method.residual, task.seed,
                                                                          task.setting)

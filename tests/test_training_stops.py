@@ -260,12 +260,13 @@ def test_atomic_write_keeps_the_old_file_when_the_writer_fails(tmp_path):
 
 
 def test_buffer_size_defaults_to_the_run_length():
-    import train
+    from agents.train_args import Train
+    from agents.training import _hyperparameters
 
-    assert train._hyperparameters(train.Args(total_timesteps=300)).buffer_size == 300
-    big = train._hyperparameters(train.Args(total_timesteps=10**7))
+    assert _hyperparameters(Train(total_timesteps=300)).buffer_size == 300
+    big = _hyperparameters(Train(total_timesteps=10**7))
     assert big.buffer_size == type(big)().buffer_size
-    assert train._hyperparameters(train.Args(total_timesteps=300, buffer_size=1000)).buffer_size == 1000
+    assert _hyperparameters(Train(total_timesteps=300, buffer_size=1000)).buffer_size == 1000
 
 
 def test_a_ppo_run_resumes_too(tmp_path):

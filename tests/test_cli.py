@@ -1,0 +1,176 @@
+"""The nav-gym command: four tyro subcommands on one entry point, one --env syntax, train.py the same entry,
+and the study's finished tasks still done when their arguments are spelled the new way."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from agents import cli
+from nav_gym import cli as env_cli
+
+REPO = Path(__file__).resolve().parents[1]
+COMMANDS = ("evaluate", "train", "compare", "bench")
+
+
+def _run(*argv: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, *argv], cwd=REPO, capture_output=True, text=True, timeout=120,
+                          env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin", "COLUMNS": "120"})
+
+
+def test_nav_gym_has_the_four_subcommands_in_one_entry_point():
+    assert tuple(cli.commands()) == COMMANDS
+    text = (REPO / "pyproject.toml").read_text()
+    assert 'nav-gym = "agents.cli:main"' in text and 'nav-gym-compare = "agents.study_cli:main"' in text
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_each_subcommand_help_lists_its_options(command, capsys):
+    with pytest.raises(SystemExit) as stop:
+        cli.main([command, "--help"])
+    assert stop.value.code == 0
+    out = capsys.readouterr().out
+    assert f"nav-gym {command}" in out
+    expected = {"evaluate": "--policy", "train": "--total-timesteps", "compare": "--dry-run", "bench": "--processes"}
+    assert expected[command] in out
+    if command != "compare":
+        assert "--env KEY=VALUE" in out
+
+
+def test_booleans_are_plain_flags(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["train", "--help"])
+    out = capsys.readouterr().out
+    for flag in ("--her, --no-her", "--normalize, --no-normalize", "--residual, --no-residual"):
+        assert flag in out
+    assert "{None,True,False}" not in out
+    from agents.train_args import parse_argv
+
+    assert parse_argv(["--her"]).her is True and parse_argv(["--no-her"]).her is False
+    assert parse_argv([]).her is None
+
+
+def test_train_py_and_nav_gym_train_are_the_same_entry():
+    import train
+    from agents import training
+
+    assert train.main is training.main
+    script, command = _run("train.py", "--help"), _run("-m", "agents.cli", "train", "--help")
+    assert script.returncode == command.returncode == 0
+    assert script.stdout == command.stdout
+    script, command = _run("train.py", "--algo", "a2c"), _run("-m", "agents.cli", "train", "--algo", "a2c")
+    assert script.returncode == command.returncode == 2
+    assert script.stderr.strip().splitlines()[-1] == command.stderr.strip().splitlines()[-1] == \
+        "nav-gym train: error: --algo must be one of ['sac', 'td3', 'ppo'], got 'a2c'"
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["evaluate", "--env", "sensor_noise_std"], "nav-gym evaluate: error: --env expects KEY=VALUE"),
+    (["bench", "--steps", "0"], "nav-gym bench: error: --steps must be an integer >= 1, got 0"),
+    (["bench", "--processes", "0"], "nav-gym bench: error: --processes must be integers >= 1"),
+    (["train", "--env", "randomize_dynamics=maybe"], "nav-gym train: error: --env randomize_dynamics=maybe: "
+                                                     "randomize_dynamics must be true or false"),
+    (["compare", "--cpus", "0", "--dry-run"], "nav-gym compare: error: --cpus must be an integer >= 1, got 0"),
+])
+def test_bad_input_is_one_line_naming_the_parameter(argv, message, capsys, tmp_path):
+    assert cli.main([*argv, *(["--out", str(tmp_path / "out")] if argv[0] in ("evaluate", "compare") else [])]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(message), err
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["evaluate", "--episodes", "many"], "--episodes"),
+    (["train", "--her", "True"], "Unrecognized options: True"),
+    (["compare", "--methods", "dqn"], "methods must be drawn from"),  # StudyConfig's own check, as tyro builds it
+])
+def test_a_value_the_parser_refuses_exits_2_naming_the_parameter(argv, message, capsys):
+    with pytest.raises(SystemExit) as stop:
+        cli.main(argv)
+    assert stop.value.code == 2 and message in " ".join(capsys.readouterr().err.split())
+
+
+def test_every_env_option_is_parsed_by_the_same_function(monkeypatch):
+    """evaluate, bench and train declare --env with one type and read it through nav_gym.cli.env_settings."""
+    from agents import training
+    from agents.train_args import Train
+    from nav_gym import bench
+
+    for command in (env_cli.Evaluate, bench.Bench, Train):
+        (field,) = [f for f in dataclasses.fields(command) if f.name == "env"]
+        assert field.type == "EnvSettings", command
+    assert bench.env_settings is env_cli.env_settings is training.env_settings
+    seen = []
+    monkeypatch.setattr(training, "env_settings", lambda texts: seen.append(tuple(texts)) or {})
+    training._env_kwargs(Train(env=("n_sensors=6",)))
+    assert seen == [("n_sensors=6",)]
+
+
+def test_env_settings_are_typed_and_a_later_key_wins():
+    assert env_cli.env_settings(["n_sensors=6", "sensor_layout=axis", "mass_scale_range=[0.9, 1.1]", "n_sensors=4"]) \
+        == {"n_sensors": 4, "sensor_layout": "axis", "mass_scale_range": (0.9, 1.1)}
+    with pytest.raises(env_cli.CommandError, match="--env expects KEY=VALUE"):
+        env_cli.env_settings(["=3"])
+
+
+# ------------------------------------------------------------------ older spellings of train's arguments
+OLD_ARGV = ["--algo", "sac", "--residual", "--scenario", "cluttered", "--robot", "kuka_iiwa", "--max-episode-steps",
+            "250", "--env-kwargs", '{"sensor_noise_std": 0.01, "sensor_dropout": 0.05}', "--total-timesteps",
+            "100000", "--her", "False", "--seed", "0", "--no-progress-bar"]
+NEW_ARGV = ["--seed", "0", "--algo", "sac", "--scenario", "cluttered", "--robot", "kuka_iiwa", "--max-episode-steps",
+            "250", "--env", "sensor_dropout=0.05", "--env", "sensor_noise_std=0.01", "--total-timesteps", "100000",
+            "--no-her", "--no-progress-bar"]
+
+
+def test_the_older_spellings_ask_for_the_same_run():
+    from agents.train_args import settings_of, upgrade_argv
+
+    assert upgrade_argv(["--env-kwargs", "{}", "--her", "True", "--normalize", "None"]) == ["--her"]
+    assert settings_of(OLD_ARGV) == settings_of(NEW_ARGV)
+    assert settings_of(OLD_ARGV)["env"] == ["sensor_dropout=0.05", "sensor_noise_std=0.01"]
+    assert settings_of(NEW_ARGV) != settings_of([*NEW_ARGV, "--env", "sensor_dropout=0.1"])
+    assert settings_of(NEW_ARGV) != settings_of([*NEW_ARGV, "--her"])
+
+
+def test_a_study_task_recorded_with_env_kwargs_is_still_done(tmp_path):
+    """A finished task whose result.json holds the older train_argv (--env-kwargs '{...}') counts as done;
+    one recorded with other settings is still refused."""
+    from agents.study import StudyConfig, is_done, plan
+
+    config = StudyConfig(settings=("cluttered_noisy",), methods=("residual_sac",), seeds=(0,), timesteps=300)
+    (task,) = plan(config)
+    assert "--env-kwargs" not in task.spec["train_argv"] and "--env" in task.spec["train_argv"]
+    old = json.loads(json.dumps(task.spec))
+    argv = old["train_argv"]
+    first = argv.index("--env")
+    fields = dict(text.split("=") for text in argv[first + 1::2][:2])
+    old["train_argv"] = argv[:first] + ["--env-kwargs", json.dumps({k: float(v) for k, v in fields.items()})] + \
+        argv[first + 4:]
+    folder = tmp_path / task.directory
+    folder.mkdir(parents=True)
+    (folder / "result.json").write_text(json.dumps({"spec": old}))
+    assert is_done(tmp_path, task)
+    old["train_argv"] = [*old["train_argv"], "--learning-rate", "0.001"]
+    (folder / "result.json").write_text(json.dumps({"spec": old}))
+    with pytest.raises(ValueError, match="made with other settings"):
+        is_done(tmp_path, task)
+
+
+def test_a_resumed_run_saved_with_env_kwargs_keeps_its_settings():
+    from agents.train_args import upgrade_saved_args
+
+    assert upgrade_saved_args({"env_kwargs": '{"n_sensors": 6}', "algo": "sac"}) == \
+        {"env": ["n_sensors=6"], "algo": "sac"}
+    assert upgrade_saved_args({"env": ["n_sensors=6"]}) == {"env": ["n_sensors=6"]}
+
+
+def test_compare_records_the_command_that_asks_for_its_study():
+    from agents.study import StudyConfig
+    from agents.study_cli import Compare
+
+    compare = Compare(study=StudyConfig(seeds=(0,), video=False), out=Path("/tmp/x"), dry_run=True)
+    assert compare.argv() == ["--seeds", "0", "--no-video", "--out", "/tmp/x", "--dry-run"]
