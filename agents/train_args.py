@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 import json
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, ClassVar
 
 import tyro
 
@@ -109,6 +109,9 @@ class Train:
     """torch.set_num_threads: 1 is fastest for these small networks on a shared machine."""
     verbose: int = 1
     """SB3 verbosity (0, 1, 2)."""
+
+    handles_stop_signals: ClassVar[bool] = True
+    """SIGINT/SIGTERM end training at the next step with a checkpoint (agents.signals), not a KeyboardInterrupt."""
 
     def run(self, process: bool = False) -> int:
         """Trains (:func:`agents.training.run`); `process`: the command is the process, which exits next."""

@@ -156,7 +156,8 @@ def run_commands(commands: Mapping[str, type], argv: Sequence[str] | None = None
     returns the exit status: 0 done, 2 a bad argument (one line on stderr), 128 + signal when stopped.
     `process` (default: `argv` is None) tells the command that it is the process, which exits next.
 
-    SIGTERM stops a command as Ctrl-C does (a KeyboardInterrupt), unless the command installs its own handler.
+    SIGTERM stops a command as Ctrl-C does (a KeyboardInterrupt), unless the command's class says
+    ``handles_stop_signals`` (training saves a checkpoint instead).
     """
     from nav_gym.runner import Interrupted, SetupError
 
@@ -172,7 +173,7 @@ def run_commands(commands: Mapping[str, type], argv: Sequence[str] | None = None
 
     previous = None
     try:
-        if signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
+        if signal.getsignal(signal.SIGTERM) == signal.SIG_DFL and not getattr(command, "handles_stop_signals", False):
             previous = signal.signal(signal.SIGTERM, on_sigterm)
     except ValueError:  # not the main thread
         pass
