@@ -1,7 +1,7 @@
 """Benchmark: step throughput of NavGym beside panda-gym 3.0.7's PandaReach-v3, interleaved in one run.
 
 Usage: python scripts/bench_panda_gym.py [--env-id NavGym/RedundantArmNav-v1] [--rounds 20]
-       [--steps 250] [--venv DIR] [--env KEY=VALUE ...]
+       [--steps 250] [--venv DIR] [--env KEY=VALUE] ... (``--help`` lists them)
 
 Both environments run at their default settings and a 25 Hz control rate (PandaReach-v3: 20
 PyBullet steps of 2 ms per step), with uniformly random actions, each in its own worker process.
@@ -17,17 +17,20 @@ run; the project's environment never sees it.
 
 from __future__ import annotations
 
-import argparse
-import ast
+import dataclasses
+import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
+
+import tyro
+
+import nav_gym
+from nav_gym.cli import EnvSettings, env_settings
 
 PANDA_GYM = "panda-gym==3.0.7"
 DEFAULT_VENV = Path.home() / ".cache" / "nav_gym" / "panda-gym-3.0.7"
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def ensure_venv(venv: Path) -> Path:
@@ -41,68 +44,37 @@ def ensure_venv(venv: Path) -> Path:
     return python
 
 
-def worker(kind: str, env_id: str, overrides: list[str]) -> None:
-    """Runs one environment; reads a step count per line from stdin, answers "RESULT wall cpu" seconds."""
-    import gymnasium as gym
-    import numpy as np
+@dataclasses.dataclass(frozen=True)
+class Args:
+    """Step throughput of NavGym beside panda-gym 3.0.7's PandaReach-v3, interleaved in one run."""
 
-    if kind == "nav_gym":
-        import nav_gym  # noqa: F401  (registers the ids)
-
-        kwargs = {}
-        for item in overrides:  # KEY=VALUE, the value a Python literal or else a string
-            key, value = item.split("=", 1)
-            try:
-                kwargs[key] = ast.literal_eval(value)
-            except (ValueError, SyntaxError):
-                kwargs[key] = value
-        env = gym.make(env_id, **kwargs)
-    else:
-        import panda_gym  # noqa: F401
-
-        env = gym.make("PandaReach-v3")
-    rng = np.random.default_rng(0)
-    low, high = env.action_space.low, env.action_space.high
-    env.reset(seed=0)
-    for line in sys.stdin:
-        if line.strip() == "quit":
-            break
-        wall = cpu = 0.0
-        for _ in range(int(line)):
-            action = rng.uniform(low, high).astype(env.action_space.dtype)
-            t0, c0 = time.perf_counter(), time.process_time()
-            _, _, terminated, truncated, _ = env.step(action)
-            wall += time.perf_counter() - t0
-            cpu += time.process_time() - c0
-            if terminated or truncated:
-                env.reset()
-        print(f"RESULT {wall} {cpu}", flush=True)
-    env.close()
+    env_id: str = "NavGym/RedundantArmNav-v1"
+    """NavGym's env id."""
+    rounds: int = 20
+    """Rounds of turns."""
+    steps: int = 250
+    """Steps per worker per round."""
+    venv: Path = DEFAULT_VENV
+    """Virtual environment of panda-gym (created on the first run)."""
+    env: EnvSettings = ()
+    """A NavGym setting KEY=VALUE, repeatable (nav_gym.cli.parse_env_setting)."""
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--env-id", default="NavGym/RedundantArmNav-v1")
-    parser.add_argument("--rounds", type=int, default=20)
-    parser.add_argument("--steps", type=int, default=250, help="steps per worker per round")
-    parser.add_argument("--venv", type=Path, default=DEFAULT_VENV)
-    parser.add_argument("--env", nargs="*", default=[], metavar="KEY=VALUE", help="NavGym settings")
-    parser.add_argument("--worker", choices=["nav_gym", "panda_gym"], help=argparse.SUPPRESS)
-    args = parser.parse_args()
-    if args.worker:
-        worker(args.worker, args.env_id, args.env)
-        return
-
+    args = tyro.cli(Args)
+    settings = env_settings(args.env)
     panda_python = ensure_venv(args.venv)
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    common = [str(Path(__file__).resolve()), "--env-id", args.env_id, "--env", *args.env]
+    env = {**os.environ, "PYTHONPATH": str(Path(nav_gym.__file__).resolve().parents[1])}  # this nav_gym
+    script = str(Path(__file__).resolve().with_name("bench_panda_gym_worker.py"))
     workers = {
-        "nav_gym": subprocess.Popen([sys.executable, *common, "--worker", "nav_gym"], stdin=subprocess.PIPE,
+        "nav_gym": subprocess.Popen([sys.executable, script], stdin=subprocess.PIPE,
                                     stdout=subprocess.PIPE, text=True, env=env),
         # The panda-gym worker runs in its own venv, without the project on its path.
-        "panda_gym": subprocess.Popen([str(panda_python), *common, "--worker", "panda_gym"], stdin=subprocess.PIPE,
+        "panda_gym": subprocess.Popen([str(panda_python), script], stdin=subprocess.PIPE,
                                       stdout=subprocess.PIPE, text=True),
     }
+    for name, proc in workers.items():
+        proc.stdin.write(json.dumps({"kind": name, "env_id": args.env_id, "env": settings}) + "\n")
 
     def run(name: str, steps: int) -> tuple[float, float]:
         proc = workers[name]

@@ -1,10 +1,10 @@
 """Benchmark and gain sweep of the reference policy (baselines.reference).
 
-Usage (from the repository root)::
+Usage::
 
-    PYTHONPATH=. python scripts/bench_reference.py bench [--robot kuka_iiwa] [--calls 2000] [--env-id ID]
-    PYTHONPATH=. python scripts/bench_reference.py sweep --episodes 20 --gains '{"K_e": 0.35}' \
-        [--env '{"sensor_layout": "axis"}'] [--scenarios sparse cluttered]
+    python scripts/bench_reference.py bench [--robot kuka_iiwa] [--calls 2000] [--env-id ID]
+    python scripts/bench_reference.py sweep --episodes 20 --gains '{"K_e": 0.35}' \
+        [--env sensor_layout=axis] [--scenarios sparse cluttered]
 
 ``bench`` prints the CPU time (process time, best of repeats) per ``predict()`` call on single observations at the default
 settings (observations recorded along a real episode of the "sparse" scenario, so some carry
@@ -21,23 +21,21 @@ the smallest true clearance and the seeds that failed: the measurement behind th
 
 from __future__ import annotations
 
-import argparse
 import cProfile
+import dataclasses
 import io
 import json
 import os
 import pstats
-import sys
 import time
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+import tyro
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import nav_gym  # noqa: E402
-from baselines import POLICIES  # noqa: E402
+import nav_gym
+from baselines import POLICIES
+from nav_gym.cli import EnvSettings, env_settings
 
 
 def record_observations(robot: str, count: int, seed: int, env_kwargs: dict | None = None,
@@ -84,9 +82,9 @@ def startup_cost() -> tuple[float, float]:
     return numba_import, first_call
 
 
-def bench(args: argparse.Namespace) -> None:
+def bench(args: Bench) -> None:
     """Prints microseconds per predict() (single observation) and a profile summary."""
-    env, observations = record_observations(args.robot, args.observations, args.seed, json.loads(args.env), args.env_id)
+    env, observations = record_observations(args.robot, args.observations, args.seed, env_settings(args.env), args.env_id)
     policy = POLICIES["reference"].from_env(env, **json.loads(args.gains))
     layout = env.unwrapped.observation_layout
     hits = [int(np.count_nonzero(o["observation"][layout["ranges"]] < 1.0)) for o in observations]
@@ -118,7 +116,7 @@ def bench(args: argparse.Namespace) -> None:
           f"max {max(hits)}, with hits {np.mean(np.array(hits) > 0):.0%})")
     load = os.getloadavg()
     print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores "
-          f"(figures are inflated when it exceeds the core count); env {args.env_id} {args.env}")
+          f"(figures are inflated when it exceeds the core count); env {args.env_id} {' '.join(args.env)}")
     print(f"predict(single obs): {t_predict:.1f} us of CPU per call (best of {args.repeats} x {args.calls} calls)")
     print(f"  on observations with ray hits: {t_hits:.1f} us, without: {t_free:.1f} us")
     print(f"  of which KinematicModel.points_and_jacobians (the policy's kinematics): {t_kinematics:.1f} us per call")
@@ -169,48 +167,66 @@ def rollout_stats(policy_name: str, robot: str, scenario: str, seeds: range, gai
     return out
 
 
-def sweep(args: argparse.Namespace) -> None:
+def sweep(args: Sweep) -> None:
     """Prints one line of figures per (robot, scenario) for the given gains."""
     gains = json.loads(args.gains)
     seeds = range(args.seed, args.seed + args.episodes)
     for robot in args.robots:
         for scenario in args.scenarios:
             start = time.perf_counter()
-            o = rollout_stats(args.policy, robot, scenario, seeds, gains, json.loads(args.env), args.env_id)
+            o = rollout_stats(args.policy, robot, scenario, seeds, gains, env_settings(args.env), args.env_id)
             steps = f"{np.mean(o['steps']):.0f}" if o["steps"] else "-"
-            print(f"{args.env_id} {args.env} {args.policy} {json.dumps(gains)} {robot}/{scenario} seeds {seeds.start}-{seeds.stop - 1}: "
+            print(f"{args.env_id} {' '.join(args.env)} {args.policy} {json.dumps(gains)} {robot}/{scenario} seeds {seeds.start}-{seeds.stop - 1}: "
                   f"success {o['success']}/{args.episodes} collision {len(o['collision'])} "
                   f"mean steps {steps} min clearance {o['min_clearance']:.3f} singular steps {o['singular']} "
                   f"collided {o['collision']} failed {o['failed']} [{time.perf_counter() - start:.0f} s]",
                   flush=True)
 
 
+@dataclasses.dataclass(frozen=True)
+class Bench:
+    """Microseconds per predict() and a profile."""
+
+    robot: str = "kuka_iiwa"
+    observations: int = 200
+    """Observations recorded to time on."""
+    calls: int = 2000
+    repeats: int = 3
+    top: int = 20
+    """Profile rows to print."""
+    seed: int = 1000
+    gains: str = "{}"
+    """JSON dict of ReferenceConfig fields."""
+    env: EnvSettings = ()
+    """An environment setting KEY=VALUE, repeatable."""
+    env_id: str = nav_gym.ENV_ID
+    """Registered env id."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Sweep:
+    """Success and collision counts for one gain setting."""
+
+    policy: str = "reference"
+    """A built-in policy (baselines.POLICIES)."""
+    gains: str = "{}"
+    """JSON dict of ReferenceConfig fields."""
+    env: EnvSettings = ()
+    """An environment setting KEY=VALUE, repeatable."""
+    env_id: str = nav_gym.ENV_ID
+    """Registered env id."""
+    episodes: int = 20
+    seed: int = 1000
+    robots: tuple[str, ...] = ("kuka_iiwa", "panda")
+    scenarios: tuple[str, ...] = ("empty", "sparse")
+
+
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    sub = parser.add_subparsers(dest="command", required=True)
-    b = sub.add_parser("bench", help="microseconds per predict() and a profile")
-    b.add_argument("--robot", default="kuka_iiwa")
-    b.add_argument("--observations", type=int, default=200, help="observations recorded to time on")
-    b.add_argument("--calls", type=int, default=2000)
-    b.add_argument("--repeats", type=int, default=3)
-    b.add_argument("--top", type=int, default=20, help="profile rows to print")
-    b.add_argument("--seed", type=int, default=1000)
-    b.add_argument("--gains", default="{}", help="JSON dict of ReferenceConfig fields")
-    b.add_argument("--env", default="{}", help="JSON dict of EnvConfig fields")
-    b.add_argument("--env-id", default=nav_gym.ENV_ID, help="registered env id (default: %(default)s)")
-    b.set_defaults(func=bench)
-    s = sub.add_parser("sweep", help="success and collision counts for one gain setting")
-    s.add_argument("--policy", default="reference", choices=sorted(POLICIES))
-    s.add_argument("--gains", default="{}", help="JSON dict of ReferenceConfig fields")
-    s.add_argument("--env", default="{}", help="JSON dict of EnvConfig fields")
-    s.add_argument("--env-id", default=nav_gym.ENV_ID, help="registered env id (default: %(default)s)")
-    s.add_argument("--episodes", type=int, default=20)
-    s.add_argument("--seed", type=int, default=1000)
-    s.add_argument("--robots", nargs="+", default=["kuka_iiwa", "panda"])
-    s.add_argument("--scenarios", nargs="+", default=["empty", "sparse"])
-    s.set_defaults(func=sweep)
-    args = parser.parse_args()
-    args.func(args)
+    args = tyro.extras.subcommand_cli_from_dict({"bench": Bench, "sweep": Sweep},
+                                                description=__doc__.split("\n\n")[0])
+    if isinstance(args, Sweep) and args.policy not in POLICIES:
+        raise SystemExit(f"--policy must be one of {sorted(POLICIES)}, got {args.policy!r}")
+    (bench if isinstance(args, Bench) else sweep)(args)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """How long episodes of a uniformly random policy last, and how they end (issue 9's torque-mode check).
 
 Usage: python scripts/random_policy_episodes.py [--env-id NavGym/RedundantArmNav-v1]
-       [--control-mode torque] [--scenario sparse] [--episodes 20] [--steps 50] [--robots kuka_iiwa panda]
+       [--env control_mode=torque] [--scenario sparse] [--episodes 20] [--steps 50] [--robots kuka_iiwa panda]
 
 For each robot: the fraction of episodes that last at least 1 s (``control_frequency`` steps),
 how many ended as ``sim_unstable``, by collision or by success, and the steps with ``too_fast``.
@@ -10,25 +10,39 @@ Episode i resets with seed i; the actions come from ``numpy.random.default_rng(0
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 
 import gymnasium as gym
 import numpy as np
+import tyro
 
 import nav_gym  # noqa: F401  (registers the ids)
+from nav_gym.cli import EnvSettings, env_settings
+
+
+@dataclasses.dataclass(frozen=True)
+class Args:
+    """How long episodes of a uniformly random policy last, and how they end."""
+
+    env_id: str = "NavGym/RedundantArmNav-v1"
+    """Env id."""
+    env: EnvSettings = ("control_mode=torque",)
+    """An environment setting KEY=VALUE, repeatable (default: torque control, issue 9's check)."""
+    scenario: str = "sparse"
+    """Scenario."""
+    episodes: int = 20
+    """Episodes per robot."""
+    steps: int = 50
+    """Steps per episode at most."""
+    robots: tuple[str, ...] = ("kuka_iiwa", "panda")
+    """Robots."""
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--env-id", default="NavGym/RedundantArmNav-v1")
-    parser.add_argument("--control-mode", default="torque")
-    parser.add_argument("--scenario", default="sparse")
-    parser.add_argument("--episodes", type=int, default=20)
-    parser.add_argument("--steps", type=int, default=50, help="steps per episode at most")
-    parser.add_argument("--robots", nargs="+", default=["kuka_iiwa", "panda"])
-    args = parser.parse_args()
+    args = tyro.cli(Args)
+    settings = env_settings(args.env)
     for robot in args.robots:
-        env = gym.make(args.env_id, robot=robot, scenario=args.scenario, control_mode=args.control_mode)
+        env = gym.make(args.env_id, robot=robot, scenario=args.scenario, **settings)
         second = int(round(env.unwrapped.config.control_frequency))
         rng = np.random.default_rng(0)
         lengths, unstable, collision, success, too_fast = [], 0, 0, 0, 0
@@ -44,7 +58,7 @@ def main() -> None:
             collision += info["collision"]
             success += info["is_success"]
         lengths = np.array(lengths)
-        print(f"{args.env_id} {robot} {args.control_mode} {args.scenario}: {np.mean(lengths >= second):.0%} of "
+        print(f"{args.env_id} {robot} {' '.join(args.env)} {args.scenario}: {np.mean(lengths >= second):.0%} of "
               f"{args.episodes} episodes last >= 1 s (median {np.median(lengths):.0f} steps of {args.steps}); "
               f"ended sim_unstable {unstable}, collision {collision}, success {success}; too_fast steps {too_fast}")
         env.close()

@@ -11,8 +11,10 @@ from __future__ import annotations
 import csv
 import json
 import os
-import sys
 from pathlib import Path
+from typing import Annotated
+
+import tyro
 
 
 def _rate(row: dict, key: str) -> str:
@@ -25,8 +27,12 @@ def _env_id(run: Path, root: Path) -> str:
     return json.loads(meta.read_text())["env_id"] if meta.exists() else root.name
 
 
-def main() -> None:
-    root = Path(sys.argv[1] if len(sys.argv) > 1 else "results/reference_suite/v1")
+def main(root: Annotated[Path, tyro.conf.Positional] = Path("results/reference_suite/v1")) -> None:
+    """Collects <root>/<robot>/<policy>/summary.csv into <root>/table.md and prints it.
+
+    Args:
+        root: The suite's folder (scripts/reference_suite.sh's output for one env version).
+    """
     lines = ["| env | robot | policy | scenario | n | success % | collision % | boundary % | joint limit % | time to goal s |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for summary in sorted(root.glob("*/*/summary.csv")):
@@ -47,4 +53,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    tyro.cli(main)

@@ -31,19 +31,20 @@ within the torque limits at all?) and times ``RiseController.torque`` and
 ``TrajectoryGenerator.block``. ``--sweep`` adds four variants of the RISE gains (S x 0.5,
 S x 1.5, Lambda x 0.5, Lambda x 2). Run::
 
-    PYTHONPATH=. python scripts/tune_inner_loop.py                                  # v0: 1 kHz
-    PYTHONPATH=. python scripts/tune_inner_loop.py --physics-frequency 500 --armature 0.1  # v1
+    python scripts/tune_inner_loop.py                                  # v0: 1 kHz
+    python scripts/tune_inner_loop.py --physics-frequency 500 --armature 0.1  # v1
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import timeit
+from typing import Literal
 
 import numpy as np
 import pybullet as p
 import scipy.linalg
+import tyro
 
 from nav_gym.actuation import PDController, RiseController, TrajectoryGenerator
 from nav_gym.robots import ROBOTS, PDGains, RiseGains, RobotDescription
@@ -239,20 +240,29 @@ def variants(robot: RobotDescription, sweep: bool) -> list[tuple[str, RiseGains 
     return out
 
 
+@dataclasses.dataclass(frozen=True)
+class Args:
+    robots: tuple[str, ...] = tuple(sorted(ROBOTS))
+    """Robots (nav_gym.robots.ROBOTS)."""
+    seeds: int = 2
+    """Random dynamics per (robot, gains, task)."""
+    tasks: tuple[Literal["hold", "upright", "worst", "sine", "gen"], ...] = TASKS
+    """Tracking tasks."""
+    margin_samples: int = 2000
+    """Configurations sampled for the stability margin."""
+    sweep: bool = False
+    """Also run four variants of the RISE gains."""
+    env_ranges: bool = False
+    """Also randomise joint damping, friction and payload over the EnvConfig default ranges."""
+    physics_frequency: float = 1000.0
+    """Physics rate (Hz)."""
+    armature: float = 0.0
+    """Reflected rotor inertia added on every joint axis (kg m^2)."""
+
+
 def main() -> None:
     """Runs the measurements and prints one line per (robot, gains, task, seed) and summaries."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--robots", nargs="+", default=sorted(ROBOTS))
-    parser.add_argument("--seeds", type=int, default=2)
-    parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS)
-    parser.add_argument("--margin-samples", type=int, default=2000)
-    parser.add_argument("--sweep", action="store_true", help="also run four variants of the RISE gains")
-    parser.add_argument("--env-ranges", action="store_true",
-                        help="also randomise joint damping, friction and payload over the EnvConfig default ranges")
-    parser.add_argument("--physics-frequency", type=float, default=1000.0, help="physics rate (Hz)")
-    parser.add_argument("--armature", type=float, default=0.0,
-                        help="reflected rotor inertia added on every joint axis (kg m^2)")
-    args = parser.parse_args()
+    args = tyro.cli(Args, description=__doc__.splitlines()[0])
     global PHYSICS_DT, ARMATURE
     PHYSICS_DT, ARMATURE = 1.0 / args.physics_frequency, args.armature
 
