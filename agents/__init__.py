@@ -7,7 +7,9 @@
 - :mod:`agents.run_dir`: the layout of a run directory; :mod:`agents.checkpoints` (atomic saves),
   :mod:`agents.signals` (SIGINT/SIGTERM) and :mod:`agents.resume` make runs survive any stop.
 
-``train.py`` (top level) is the training command.
+:mod:`agents.training` is ``nav-gym train`` (its options :mod:`agents.train_args`; ``python train.py``
+at the top level is the same command), and :mod:`agents.cli` the ``nav-gym`` command, the top of
+the dependency chain nav_gym <- baselines <- agents <- the command line.
 """
 
 from agents.loading import TrainedPolicy, load_trained_policy

@@ -183,7 +183,7 @@ def make_callbacks(out_dir: str, eval_env: VecEnv | None, *, eval_freq: int, eva
     """Returns the monitoring callbacks of a training run: episode metrics, and the learning curve (from
     step 0) to ``out_dir/eval/curve.csv`` with the best model to ``out_dir/best``
     (:class:`agents.periodic_evaluation.PeriodicEvaluation`; ``eval_freq`` in env steps, 0: off).
-    Checkpoints are :class:`agents.checkpoints.AtomicCheckpointCallback`'s (train.py adds it).
+    Checkpoints are :class:`agents.checkpoints.AtomicCheckpointCallback`'s (agents.training adds it).
     """
     callbacks: list[BaseCallback] = [EpisodeMetricsCallback()]
     if eval_env is not None and eval_freq > 0:

@@ -174,3 +174,16 @@ def test_compare_records_the_command_that_asks_for_its_study():
 
     compare = Compare(study=StudyConfig(seeds=(0,), video=False), out=Path("/tmp/x"), dry_run=True)
     assert compare.argv() == ["--seeds", "0", "--no-video", "--out", "/tmp/x", "--dry-run"]
+
+
+def test_the_packages_never_import_the_top_level_scripts():
+    """train.py sits above agents: no module of nav_gym, baselines or agents imports it (or the scripts)."""
+    import ast
+
+    for package in ("nav_gym", "baselines", "agents"):
+        for path in sorted((REPO / package).glob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text(), str(path))):
+                names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+                    [node.module or ""] if isinstance(node, ast.ImportFrom) and node.level == 0 else []
+                for name in names:
+                    assert name.split(".")[0] not in ("train", "scripts"), f"{package}/{path.name} imports {name}"
