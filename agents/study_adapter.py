@@ -27,12 +27,14 @@ def check_train_argv(argv: list[str]) -> None:
     """Raises ValueError if train.py's parser rejects `argv` (an unknown option, a bad type), before any run starts."""
     import io
 
-    from agents.train_args import parse_argv
+    import tyro
+
+    from agents.train_args import Train
 
     stream = io.StringIO()
     try:
         with contextlib.redirect_stdout(stream), contextlib.redirect_stderr(stream):
-            parse_argv(argv)
+            tyro.cli(Train, args=list(argv))  # as train parses them: the older spellings are refused
     except SystemExit:
         raise ValueError(f"train_args: train.py rejects them: {_message(stream.getvalue())}") from None
 

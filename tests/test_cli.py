@@ -187,3 +187,14 @@ def test_the_packages_never_import_the_top_level_scripts():
                     [node.module or ""] if isinstance(node, ast.ImportFrom) and node.level == 0 else []
                 for name in names:
                     assert name.split(".")[0] not in ("train", "scripts"), f"{package}/{path.name} imports {name}"
+
+
+def test_a_study_refuses_train_args_in_an_older_spelling_before_it_starts(tmp_path):
+    """Older spellings are read back from finished tasks only; a new run gets what train itself parses."""
+    from agents.study import StudyConfig
+    from agents.study_run import run_study
+
+    config = StudyConfig(settings=("sparse",), methods=("residual_sac",), seeds=(0,), timesteps=300,
+                         train_args="--her True")
+    with pytest.raises(ValueError, match="train.py rejects them: Unrecognized options: True"):
+        run_study(config, tmp_path / "study", command=["nav-gym", "compare"], dry_run=True)
