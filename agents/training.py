@@ -89,8 +89,8 @@ def _hyperparameters(args: Train) -> Any:
         raise CommandError(f"hyperparameters: {e}") from None
     if getattr(hp, "her", False) and hp.learning_starts < args.n_envs * args.max_episode_steps:
         raise CommandError(f"--learning-starts must be >= n_envs * max_episode_steps = "
-                         f"{args.n_envs * args.max_episode_steps} with HER (it cannot sample before the first "
-                         f"episodes end), got {hp.learning_starts}; or pass --no-her")
+                           f"{args.n_envs * args.max_episode_steps} with HER (it cannot sample before the first "
+                           f"episodes end), got {hp.learning_starts}; or pass --no-her")
     return hp
 
 
@@ -121,7 +121,7 @@ def _validate(args: Train) -> None:
     highest = args.seed + 10_000 + max(args.eval_episodes, 1)
     if args.seed < 0 or highest >= DEFAULT_SEED:
         raise CommandError(f"--seed must be in [0, {DEFAULT_SEED - 10_000 - max(args.eval_episodes, 1) - 1}] so that "
-                         f"training never uses the evaluation seeds (>= {DEFAULT_SEED}), got {args.seed}")
+                           f"training never uses the evaluation seeds (>= {DEFAULT_SEED}), got {args.seed}")
     if args.residual:
         from agents.residual import validate_goal_gate_radius, validate_scale
 

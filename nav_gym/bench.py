@@ -23,9 +23,10 @@ import dataclasses
 import multiprocessing as mp
 import os
 import time
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
+import tyro
 
 from nav_gym.cli import CommandError, EnvSettings, env_settings
 
@@ -62,11 +63,11 @@ class Bench:
     """Measure control steps per second of the environment (1 and more processes), its reset time and where a
     step's time goes; with --policy, under that policy."""
 
-    policy: str | None = None
+    policy: Annotated[str | None, tyro.conf.arg(metavar="POLICY")] = None
     """A built-in policy or the path of a saved model (default: uniformly random actions, the environment alone)."""
     scenario: str = "sparse"
     """Scenario (nav_gym.config.SCENARIOS)."""
-    robot: str | None = None
+    robot: Annotated[str | None, tyro.conf.arg(metavar="ROBOT")] = None
     """Robot (nav_gym.robots.ROBOTS; default: a saved model's robot, else kuka_iiwa)."""
     steps: int = 2000
     """Control steps timed per process."""

@@ -81,18 +81,18 @@ class Evaluate:
     policy: str = "reference"
     """A built-in policy (nav_gym.policies.POLICY_ENTRY_POINTS: reference, its ablations) or the path of a saved
     model."""
-    scenario: tuple[str, ...] | None = None
+    scenario: Annotated[tuple[str, ...] | None, tyro.conf.arg(metavar="SCENARIO [SCENARIO ...]")] = None
     """One or more scenarios (nav_gym.config.SCENARIOS), or all (default: a saved model's own scenario, else
     sparse cluttered shelf)."""
     episodes: int = DEFAULT_EPISODES
     """Episodes per scenario."""
     seed: int = DEFAULT_SEED
     """Reset seed of episode 0; training uses seeds below the default, so they never overlap."""
-    robot: str | None = None
+    robot: Annotated[str | None, tyro.conf.arg(metavar="ROBOT")] = None
     """Robot (nav_gym.robots.ROBOTS; default: a saved model's robot, else kuka_iiwa)."""
-    workers: int | None = None
+    workers: Annotated[int | None, tyro.conf.arg(metavar="INT")] = None
     """Processes running episodes in parallel; results are identical for any number (default: every core)."""
-    out: Path | None = None
+    out: Annotated[Path | None, tyro.conf.arg(metavar="DIR")] = None
     """Output directory (default: runs/eval-<policy>-<scenarios>, unique per policy); a folder holding this same
     evaluation is resumed."""
     overwrite: bool = False
