@@ -231,7 +231,7 @@ def comparable(spec: Any) -> Any:
         try:
             with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
                 spec["train_argv"] = settings_of(spec["train_argv"])
-        except SystemExit:  # arguments train no longer takes: not the same run as any planned one
+        except (SystemExit, ValueError):  # arguments train does not take: not the same run as any planned one
             pass
     return spec
 
