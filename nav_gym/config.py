@@ -33,15 +33,19 @@ import math
 
 from nav_gym.kinematics import SENSOR_LAYOUTS
 from nav_gym.robots import ROBOTS, PDGains, RiseGains
+from nav_gym.scenes import SCENARIOS
+from nav_gym.sensors import SENSOR_TYPES
 from nav_gym.sim import FRICTION_MODELS
 
-__all__ = ["EnvConfig", "SCENARIOS", "CONTROL_MODES", "INNER_LOOPS", "REWARD_TYPES", "SENSOR_LAYOUTS",
+__all__ = ["EnvConfig", "SCENARIOS", "CONTROL_MODES", "INNER_LOOPS", "REWARD_TYPES", "RENAMED_VALUES", "SENSOR_LAYOUTS",
            "MAX_SETTLE_STEPS", "BOOL_FIELDS", "parse_setting"]
 
-SCENARIOS = ("empty", "sparse", "cluttered", "shelf")
 CONTROL_MODES = ("velocity", "torque")
 INNER_LOOPS = ("rise", "pd")
-REWARD_TYPES = ("progress", "dense", "sparse")
+REWARD_TYPES = ("progress", "dense", "success")
+RENAMED_VALUES = {("reward_type", "sparse"): "success"}
+"""Values renamed since they were first accepted, (field, old value) -> new value: the old one is an
+error that names the new one ("sparse" was both a scenario and a reward type)."""
 FLOAT32_MAX = 3.4028234663852886e38
 """Observations, rewards and replay buffers are float32: every bound and reward must be finite in it."""
 MAX_SETTLE_STEPS = 100_000
@@ -76,7 +80,9 @@ def _range(name: str, value: tuple[float, float], lowest: float = -math.inf) -> 
         raise ValueError(f"{name} must satisfy {lowest} <= low <= high, got {tuple(value)}")
 
 
-def _choice(name: str, value: str, allowed: tuple[str, ...]) -> None:
+def _choice(name: str, value: str, allowed) -> None:
+    if isinstance(value, str) and (name, value) in RENAMED_VALUES:
+        raise ValueError(f"{name}={value!r} is now {name}={RENAMED_VALUES[name, value]!r}")
     if not isinstance(value, str) or value not in allowed:
         raise ValueError(f"{name} must be one of {list(allowed)}, got {value!r}")
 
@@ -94,7 +100,8 @@ class EnvConfig:
     scenario: str = "sparse"
     control_mode: str = "velocity"
     inner_loop: str = "rise"
-    # Sensors (Section II).
+    # Sensors (Section II): which ones (nav_gym.sensors.SENSOR_TYPES), where, and their rays.
+    sensors: tuple[str, ...] = ("ranges",)
     sensor_layout: str = "axis"
     n_sensors: int = 8
     rays_per_sensor: int = 32
@@ -154,6 +161,12 @@ class EnvConfig:
         _choice("control_mode", self.control_mode, CONTROL_MODES)
         _choice("inner_loop", self.inner_loop, INNER_LOOPS)
         _choice("reward_type", self.reward_type, REWARD_TYPES)
+        if (not isinstance(self.sensors, (tuple, list)) or not all(isinstance(v, str) for v in self.sensors)
+                or len(set(self.sensors)) != len(self.sensors)):
+            raise ValueError(f"sensors must be a tuple of distinct names from {list(SENSOR_TYPES)}, "
+                             f"got {self.sensors!r}")
+        for name in self.sensors:
+            _choice("sensors entries", name, SENSOR_TYPES)
         _choice("sensor_layout", self.sensor_layout, SENSOR_LAYOUTS)
         if self.sensor_layout == "surface" and isinstance(self.n_sensors, int) and self.n_sensors < 2:
             raise ValueError(f"n_sensors must be >= 2 with sensor_layout='surface' (x_e and one surface point), "
