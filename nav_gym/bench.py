@@ -8,7 +8,7 @@ environments at once (started together behind a barrier):
   machine may be shared: figures taken above a load of one per core are inflated);
 * the mean reset time (wall and CPU) and, under a policy, the mean time of its ``predict``;
 * where a step's time goes, from a cProfile of one process summed by module: physics (PyBullet's
-  calls), actuation (``nav_gym.actuation``, ``nav_gym.control_modes``), sensing (kinematics and
+  calls, ``nav_gym.sim`` and its client wrapper), actuation (``nav_gym.actuation``, ``nav_gym.control_modes``), sensing (kinematics and
   the ray fan), the policy (``baselines``, ``agents``, SB3, torch) and the rest (observation,
   reward, metrics, glue). Profiling adds a cost per Python
   call, so the shares of Python-heavy parts are overstated; the steps/s above are measured without it.
@@ -33,10 +33,12 @@ from nav_gym.cli import CommandError, EnvSettings, env_settings
 __all__ = ["Bench", "measure", "random_policy"]
 
 _MODULE_PARTS = (
+    ("physics", ("bullet_client.py", "sim.py")),
     ("actuation", ("actuation.py", "control_modes.py")),
-    ("sensing", ("sensors.py", "sensor_layout.py", "kinematics.py", "kinematics_kernels.py")),
+    ("sensing", ("sensors.py", "ray_sensor.py", "sensing_world.py", "sensor_layout.py", "kinematics.py",
+                 "kinematics_kernels.py")),
 )
-"""nav_gym's modules by part of a step (physics: PyBullet's own calls; policy: the packages below)."""
+"""nav_gym's modules by part of a step (physics also PyBullet's own calls; policy: the packages below)."""
 _POLICY_PACKAGES = ("baselines", "agents", "stable_baselines3", "torch")
 _PARTS = ("physics", "actuation", "sensing", "policy", "rest")
 _WARM_UP_STEPS = 20  # numba's first calls compile; they are not what a step costs
