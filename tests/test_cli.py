@@ -23,6 +23,11 @@ def _run(*argv: str) -> subprocess.CompletedProcess:
                           env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin", "COLUMNS": "120"})
 
 
+def _ours(text: str) -> list[str]:
+    """Returns the lines of a command's output without PyBullet's own ("pybullet build time", "argv[0]=")."""
+    return [line for line in text.splitlines() if not line.startswith(("pybullet build time", "argv[0]="))]
+
+
 def test_nav_gym_has_the_four_subcommands_in_one_entry_point():
     assert tuple(cli.commands()) == COMMANDS
     text = (REPO / "pyproject.toml").read_text()
@@ -62,7 +67,7 @@ def test_train_py_and_nav_gym_train_are_the_same_entry():
     assert train.main is training.main
     script, command = _run("train.py", "--help"), _run("-m", "agents.cli", "train", "--help")
     assert script.returncode == command.returncode == 0
-    assert script.stdout == command.stdout
+    assert _ours(script.stdout) == _ours(command.stdout)
     script, command = _run("train.py", "--algo", "a2c"), _run("-m", "agents.cli", "train", "--algo", "a2c")
     assert script.returncode == command.returncode == 2
     assert script.stderr.strip().splitlines()[-1] == command.stderr.strip().splitlines()[-1] == \
