@@ -18,6 +18,9 @@ environment, and no client is ever sent to another process (pickling one is a Ty
 
 from __future__ import annotations
 
+import os
+
+import pybullet
 from pybullet_utils import bullet_client
 
 __all__ = ["BulletClient"]
@@ -25,6 +28,14 @@ __all__ = ["BulletClient"]
 
 class BulletClient(bullet_client.BulletClient):
     """``pybullet_utils.bullet_client.BulletClient`` whose bound functions are kept after their first use."""
+
+    def __init__(self, connection_mode: int = pybullet.DIRECT) -> None:
+        # The inherited __init__ always passes ``options=""``, and PyBullet then prints "argv[0]=" to
+        # stdout at every connect (three lines per environment); connecting without options is silent.
+        # The attributes are the ones the inherited methods read (_shapes, _pid, _client).
+        self._shapes = {}
+        self._pid = os.getpid()
+        self._client = pybullet.connect(connection_mode)
 
     def __getattr__(self, name: str):
         attribute = super().__getattr__(name)

@@ -293,3 +293,11 @@ def test_subproc_vec_env_with_two_workers():
         assert not np.array_equal(obs["desired_goal"][0], obs["desired_goal"][1])
     finally:
         vec.close()
+
+
+def test_making_and_resetting_an_environment_prints_nothing(capfd):
+    env = gym.make("NavGym/RedundantArmNav-v1")
+    env.reset(seed=0)
+    env.close()
+    out, _ = capfd.readouterr()
+    assert out.strip() == "", f"stdout noise: {out!r}"
