@@ -13,8 +13,10 @@ import dataclasses
 from typing import Any, ClassVar
 
 import numpy as np
+import torch as th
 from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.noise import NormalActionNoise
 
 from agents.algorithms import ResidualSAC, ResidualTD3
 from agents.observation import OBSERVATION_MODES
@@ -82,8 +84,20 @@ class _OffPolicyHyperparameters:
     normalize_reward: bool = False
     """VecNormalize's reward scaling: off, so the success bonus and penalties keep their scale."""
 
+    off_policy: ClassVar[bool] = True
+    """Replay-buffer learner: SB3's off-policy arguments apply, and a saved model loads without its buffer."""
+    pure_rl_overrides: ClassVar[dict[str, Any]] = {}
+    """Fields a pure-RL run sets besides :data:`PURE_RL_DEFAULTS` (SB3's own start for this algorithm)."""
+
     def __post_init__(self) -> None:
         _common_off_policy_checks(self)
+
+    def algorithm_kwargs(self, action_dim: int) -> dict[str, Any]:
+        """Returns the constructor arguments of this algorithm's SB3 class beyond the shared off-policy ones."""
+        raise NotImplementedError
+
+    def initialise(self, model: BaseAlgorithm) -> None:
+        """Sets what the SB3 constructor cannot (a layer's initial weights); nothing by default."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -108,6 +122,17 @@ class SACHyperparameters(_OffPolicyHyperparameters):
     algorithm: ClassVar[str] = "sac"
     sb3_class: ClassVar[type] = SAC
     residual_class: ClassVar[type] = ResidualSAC
+    pure_rl_overrides: ClassVar[dict[str, Any]] = {"log_std_init": None, "ent_coef": "auto"}
+
+    def algorithm_kwargs(self, action_dim: int) -> dict[str, Any]:
+        return {"ent_coef": self.ent_coef}
+
+    def initialise(self, model: BaseAlgorithm) -> None:
+        """Starts the actor's log std layer at ``log_std_init`` (weights 0, bias the value): a spread e^log_std_init."""
+        if self.log_std_init is not None:
+            with th.no_grad():
+                model.actor.log_std.weight.zero_()
+                model.actor.log_std.bias.fill_(self.log_std_init)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -139,6 +164,12 @@ class TD3Hyperparameters(_OffPolicyHyperparameters):
     sb3_class: ClassVar[type] = TD3
     residual_class: ClassVar[type] = ResidualTD3
 
+    def algorithm_kwargs(self, action_dim: int) -> dict[str, Any]:
+        noise = (NormalActionNoise(np.zeros(action_dim), self.action_noise_std * np.ones(action_dim))
+                 if self.action_noise_std > 0 else None)
+        return {"action_noise": noise, "policy_delay": self.policy_delay,
+                "target_policy_noise": self.target_policy_noise, "target_noise_clip": self.target_noise_clip}
+
     def __post_init__(self) -> None:
         super().__post_init__()
         _check_positive_int("policy_delay", self.policy_delay)
@@ -160,9 +191,7 @@ def pure_rl_hyperparameters(algorithm: str, **overrides: Any) -> Any:
     cls = HYPERPARAMETERS[algorithm]
     fields = {f.name for f in dataclasses.fields(cls)}
     base = {k: v for k, v in PURE_RL_DEFAULTS.items() if k in fields}
-    if algorithm == "sac":
-        base.update(log_std_init=None, ent_coef="auto")
-    return cls(**{**base, **overrides})
+    return cls(**{**base, **cls.pure_rl_overrides, **overrides})
 
 
 @dataclasses.dataclass(frozen=True)
@@ -199,6 +228,8 @@ class PPOHyperparameters:
     algorithm: ClassVar[str] = "ppo"
     sb3_class: ClassVar[type] = PPO
     residual_class: ClassVar[type] = PPO
+    off_policy: ClassVar[bool] = False
+    pure_rl_overrides: ClassVar[dict[str, Any]] = {}
 
     def __post_init__(self) -> None:
         for name in ("n_steps", "batch_size", "n_epochs"):

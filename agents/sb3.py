@@ -13,12 +13,10 @@ from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
-import numpy as np
 import torch as th
 from stable_baselines3 import PPO, SAC, TD3, HerReplayBuffer
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
-from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from torch import nn
 
@@ -70,7 +68,7 @@ def make_model(algorithm: str, env: VecEnv, hyperparameters: Hyperparameters | N
     cls = algorithm_class(algorithm, residual)
     common = dict(env=env, seed=seed, tensorboard_log=tensorboard_log, verbose=verbose, device=device)
     net_arch = list(hp.net_arch)
-    if algorithm in ("sac", "td3"):
+    if hp.off_policy:
         flat = hp.observation == "flat"
         off_policy = dict(learning_rate=hp.learning_rate, buffer_size=hp.buffer_size,
                           learning_starts=hp.learning_starts, batch_size=hp.batch_size, tau=hp.tau,
@@ -85,19 +83,8 @@ def make_model(algorithm: str, env: VecEnv, hyperparameters: Hyperparameters | N
                                                         goal_selection_strategy=hp.her_goal_selection_strategy,
                                                         copy_info_dict=True))
         policy = "MlpPolicy" if flat else "MultiInputPolicy"
-        if algorithm == "sac":
-            model = cls(policy, ent_coef=hp.ent_coef, **off_policy, **common)
-            if hp.log_std_init is not None:
-                with th.no_grad():
-                    model.actor.log_std.weight.zero_()
-                    model.actor.log_std.bias.fill_(hp.log_std_init)
-        else:
-            n = env.action_space.shape[0]
-            noise = (NormalActionNoise(np.zeros(n), hp.action_noise_std * np.ones(n))
-                     if hp.action_noise_std > 0 else None)
-            model = cls(policy, action_noise=noise, policy_delay=hp.policy_delay,
-                        target_policy_noise=hp.target_policy_noise, target_noise_clip=hp.target_noise_clip,
-                        **off_policy, **common)
+        model = cls(policy, **hp.algorithm_kwargs(env.action_space.shape[0]), **off_policy, **common)
+        hp.initialise(model)
         if residual:
             model.configure_start(warmup_zero_fraction=hp.warmup_zero_fraction, warmup_noise_std=hp.warmup_noise_std,
                                   critic_burn_in_until=hp.critic_burn_in_until,

@@ -22,18 +22,15 @@ from nav_gym.cli import EnvSettings, env_settings
 from nav_gym.config import EnvConfig
 from nav_gym.env import DEFAULT_MAX_EPISODE_STEPS
 
-__all__ = ["Train", "ALGOS", "RUN_FIELDS", "canonical_env", "upgrade_argv", "upgrade_saved_args", "parse_argv",
+__all__ = ["Train", "RUN_FIELDS", "canonical_env", "upgrade_argv", "upgrade_saved_args", "parse_argv",
            "settings_of", "OFF_POLICY_ONLY", "PPO_ONLY"]
-
-ALGOS = ("sac", "td3", "ppo")
-
 
 @dataclasses.dataclass
 class Train:
     """Train a residual (a = clip(a_ref + scale * a_res, -1, 1)) or pure RL policy on NavGym/RedundantArmNav-v1."""
 
     algo: str = "sac"
-    """Algorithm: sac, td3 or ppo (hyperparameters in agents/sb3.py, from rl-baselines3-zoo)."""
+    """Algorithm: a name of agents.hyperparameters.HYPERPARAMETERS (sac, td3, ppo; defaults from rl-baselines3-zoo)."""
     residual: bool = True
     """Learn a residual on top of the reference controller (--no-residual: pure RL on the unwrapped env)."""
     residual_scale: float = DEFAULT_RESIDUAL_SCALE

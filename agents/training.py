@@ -31,7 +31,7 @@ import os
 import sys
 from typing import Any
 
-from agents.train_args import ALGOS, OFF_POLICY_ONLY, PPO_ONLY, RUN_FIELDS, Train, canonical_env, upgrade_saved_args
+from agents.train_args import OFF_POLICY_ONLY, PPO_ONLY, RUN_FIELDS, Train, canonical_env, upgrade_saved_args
 from nav_gym.cli import CommandError, env_settings
 from nav_gym.config import EnvConfig
 
@@ -106,8 +106,10 @@ def _normalize(args: Train, hp: Any) -> bool:
 
 def _validate(args: Train) -> None:
     """Raises CommandError for a bad argument that does not depend on other files."""
-    if args.algo not in ALGOS:
-        raise CommandError(f"--algo must be one of {list(ALGOS)}, got {args.algo!r}")
+    from agents.hyperparameters import HYPERPARAMETERS
+
+    if args.algo not in HYPERPARAMETERS:
+        raise CommandError(f"--algo must be one of {list(HYPERPARAMETERS)}, got {args.algo!r}")
     for name in ("total_timesteps", "n_envs", "max_episode_steps", "eval_episodes", "torch_threads"):
         value = getattr(args, name)
         if value <= 0:

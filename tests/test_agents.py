@@ -406,3 +406,15 @@ def test_ctrl_c_saves_a_loadable_checkpoint(tmp_path):
     assert policy.model.num_timesteps > 0
     assert (out / "checkpoints" / checkpoints[-1].name.replace("model_", "model_replay_buffer_").replace(
         ".zip", ".pkl")).is_file()
+
+
+def test_every_algorithm_of_the_registry_builds_from_its_dataclass_alone():
+    """make_model and pure_rl_hyperparameters read the algorithm from its dataclass, no name switch."""
+    from agents.hyperparameters import HYPERPARAMETERS, PURE_RL_DEFAULTS, pure_rl_hyperparameters
+
+    for name, cls in HYPERPARAMETERS.items():
+        pure = pure_rl_hyperparameters(name)
+        expected = {**{k: v for k, v in PURE_RL_DEFAULTS.items() if hasattr(pure, k)}, **cls.pure_rl_overrides}
+        assert {k: getattr(pure, k) for k in expected} == expected, name
+    assert HYPERPARAMETERS["sac"].pure_rl_overrides == {"log_std_init": None, "ent_coef": "auto"}
+    assert [n for n, c in HYPERPARAMETERS.items() if c.off_policy] == ["sac", "td3"]
