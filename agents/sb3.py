@@ -10,14 +10,13 @@ combined action is exactly the reference's.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import gymnasium as gym
-import numpy as np
 import torch as th
 from stable_baselines3 import PPO, SAC, TD3, HerReplayBuffer
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
-from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from torch import nn
 
@@ -28,7 +27,8 @@ from agents.periodic_evaluation import PeriodicEvaluation
 __all__ = [
     "ALGORITHMS", "HYPERPARAMETERS", "SACHyperparameters", "TD3Hyperparameters", "PPOHyperparameters",
     "PURE_RL_DEFAULTS", "pure_rl_hyperparameters", "algorithm_class", "make_model", "zero_init_residual",
-    "actor_output_layers", "EpisodeMetricsCallback", "make_callbacks", "learner_env", "make_vec_normalize",
+    "actor_output_layers", "EpisodeMetricsCallback", "make_callbacks", "learner_env", "make_training_venv",
+    "make_vec_normalize",
 ]
 
 
@@ -68,7 +68,7 @@ def make_model(algorithm: str, env: VecEnv, hyperparameters: Hyperparameters | N
     cls = algorithm_class(algorithm, residual)
     common = dict(env=env, seed=seed, tensorboard_log=tensorboard_log, verbose=verbose, device=device)
     net_arch = list(hp.net_arch)
-    if algorithm in ("sac", "td3"):
+    if hp.off_policy:
         flat = hp.observation == "flat"
         off_policy = dict(learning_rate=hp.learning_rate, buffer_size=hp.buffer_size,
                           learning_starts=hp.learning_starts, batch_size=hp.batch_size, tau=hp.tau,
@@ -83,19 +83,8 @@ def make_model(algorithm: str, env: VecEnv, hyperparameters: Hyperparameters | N
                                                         goal_selection_strategy=hp.her_goal_selection_strategy,
                                                         copy_info_dict=True))
         policy = "MlpPolicy" if flat else "MultiInputPolicy"
-        if algorithm == "sac":
-            model = cls(policy, ent_coef=hp.ent_coef, **off_policy, **common)
-            if hp.log_std_init is not None:
-                with th.no_grad():
-                    model.actor.log_std.weight.zero_()
-                    model.actor.log_std.bias.fill_(hp.log_std_init)
-        else:
-            n = env.action_space.shape[0]
-            noise = (NormalActionNoise(np.zeros(n), hp.action_noise_std * np.ones(n))
-                     if hp.action_noise_std > 0 else None)
-            model = cls(policy, action_noise=noise, policy_delay=hp.policy_delay,
-                        target_policy_noise=hp.target_policy_noise, target_noise_clip=hp.target_noise_clip,
-                        **off_policy, **common)
+        model = cls(policy, **hp.algorithm_kwargs(env.action_space.shape[0]), **off_policy, **common)
+        hp.initialise(model)
         if residual:
             model.configure_start(warmup_zero_fraction=hp.warmup_zero_fraction, warmup_noise_std=hp.warmup_noise_std,
                                   critic_burn_in_until=hp.critic_burn_in_until,
@@ -181,7 +170,7 @@ def make_callbacks(out_dir: str, eval_env: VecEnv | None, *, eval_freq: int, eva
     """Returns the monitoring callbacks of a training run: episode metrics, and the learning curve (from
     step 0) to ``out_dir/eval/curve.csv`` with the best model to ``out_dir/best``
     (:class:`agents.periodic_evaluation.PeriodicEvaluation`; ``eval_freq`` in env steps, 0: off).
-    Checkpoints are :class:`agents.checkpoints.AtomicCheckpointCallback`'s (train.py adds it).
+    Checkpoints are :class:`agents.checkpoints.AtomicCheckpointCallback`'s (agents.training adds it).
     """
     callbacks: list[BaseCallback] = [EpisodeMetricsCallback()]
     if eval_env is not None and eval_freq > 0:
@@ -203,6 +192,32 @@ def learner_env(env: gym.Env, *, residual: bool, scale: float, observation: str,
         env = ResidualActionWrapper(env, scale=scale, goal_gate_radius=DEFAULT_GOAL_GATE_RADIUS
                                     if goal_gate_radius is None else goal_gate_radius)
     return FlatObservation(env) if observation == "flat" else env
+
+
+def make_training_venv(env_kwargs: dict, n_envs: int, seed: int, *, residual: bool, scale: float, observation: str,
+                       goal_gate_radius: float) -> VecEnv:
+    """Returns a VecEnv of ``n_envs`` monitored envs (env i seeded ``seed + i``) as the learner sees them
+    (:func:`learner_env`): a SubprocVecEnv when ``n_envs > 1``, whose workers ignore SIGINT/SIGTERM
+    (the main process stops training and saves, :mod:`agents.signals`), else a DummyVecEnv."""
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    from agents.loading import make_env_id
+
+    in_workers = n_envs > 1
+    return make_vec_env(make_env_id(), n_envs=n_envs, seed=seed, env_kwargs=env_kwargs,
+                        vec_env_cls=SubprocVecEnv if in_workers else DummyVecEnv, wrapper_class=_worker_env,
+                        wrapper_kwargs={"residual": residual, "scale": scale, "observation": observation,
+                                        "goal_gate_radius": goal_gate_radius, "in_worker": in_workers})
+
+
+def _worker_env(env: gym.Env, *, in_worker: bool, **learner: Any) -> gym.Env:
+    """Wraps one training env as the learner sees it, in its worker process for a SubprocVecEnv."""
+    from agents.signals import ignore_stop_signals
+
+    if in_worker:
+        ignore_stop_signals()
+    return learner_env(env, **learner)
 
 
 def make_vec_normalize(venv: VecEnv, normalize_reward: bool, gamma: float, training: bool = True) -> VecNormalize:

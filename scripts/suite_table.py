@@ -9,10 +9,11 @@ without one are labelled with their version directory's name.
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
+from typing import Annotated
 
 import pandas as pd
+import tyro
 
 from nav_gym.result_files import write_text_atomic
 
@@ -39,8 +40,16 @@ def table(root: Path) -> str:
     return "".join(lines)
 
 
-if __name__ == "__main__":
-    root = Path(sys.argv[1] if len(sys.argv) > 1 else "results/reference_suite/v1")
+def main(root: Annotated[Path, tyro.conf.Positional] = Path("results/reference_suite/v1")) -> None:
+    """Collects <root>/<robot>/<policy>/summary.csv into <root>/table.md and prints it.
+
+    Args:
+        root: The suite's folder (scripts/reference_suite.sh's output for one env version).
+    """
     text = table(root)
     write_text_atomic(root / "table.md", text)
     print(text)
+
+
+if __name__ == "__main__":
+    tyro.cli(main)

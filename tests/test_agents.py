@@ -343,7 +343,9 @@ def test_evaluate_cli_runs_a_trained_policy(trained_run, tmp_path):
     (["--total-timesteps", "0"], "--total-timesteps must be > 0"),
     (["--n-envs", "-1"], "--n-envs must be > 0"),
     (["--residual-scale", "0"], "--residual-scale must be"),
-    (["--env-kwargs", '{"n_sensors": 0}'], "n_sensors"),
+    (["--env", "n_sensors=0"], "n_sensors"),
+    (["--env", "n_sensors"], "--env expects KEY=VALUE"),
+    (["--env", "robot=panda"], "--env must not set 'robot': use --robot"),
     (["--algo", "ppo", "--buffer-size", "10"], "applies to sac and td3 only"),
 ])
 def test_bad_arguments_exit_2_with_one_line(argv, message, capsys, tmp_path):
@@ -404,3 +406,15 @@ def test_ctrl_c_saves_a_loadable_checkpoint(tmp_path):
     assert policy.model.num_timesteps > 0
     assert (out / "checkpoints" / checkpoints[-1].name.replace("model_", "model_replay_buffer_").replace(
         ".zip", ".pkl")).is_file()
+
+
+def test_every_algorithm_of_the_registry_builds_from_its_dataclass_alone():
+    """make_model and pure_rl_hyperparameters read the algorithm from its dataclass, no name switch."""
+    from agents.hyperparameters import HYPERPARAMETERS, PURE_RL_DEFAULTS, pure_rl_hyperparameters
+
+    for name, cls in HYPERPARAMETERS.items():
+        pure = pure_rl_hyperparameters(name)
+        expected = {**{k: v for k, v in PURE_RL_DEFAULTS.items() if hasattr(pure, k)}, **cls.pure_rl_overrides}
+        assert {k: getattr(pure, k) for k in expected} == expected, name
+    assert HYPERPARAMETERS["sac"].pure_rl_overrides == {"log_std_init": None, "ent_coef": "auto"}
+    assert [n for n, c in HYPERPARAMETERS.items() if c.off_policy] == ["sac", "td3"]
