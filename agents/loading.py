@@ -123,7 +123,7 @@ def load_trained_policy(path: str | os.PathLike, device: str = "cpu", torch_thre
     builds the ReferencePolicy from an env of the saved kwargs (closed again at once). Missing
     files raise FileNotFoundError with a one-line message saying what is expected.
     """
-    from agents.sb3 import ALGORITHMS  # SB3/torch import kept out of module import time
+    from agents.sb3 import ALGORITHMS, HYPERPARAMETERS  # SB3/torch import kept out of module import time
 
     if torch_threads is not None:
         import torch
@@ -163,7 +163,7 @@ def load_trained_policy(path: str | os.PathLike, device: str = "cpu", torch_thre
 
     algorithm_class = ALGORITHMS[algorithm]
     custom_objects: dict[str, Any] = {}
-    if algorithm in ("sac", "td3"):
+    if HYPERPARAMETERS[algorithm].off_policy:
         # Prediction needs no replay buffer: do not allocate the training one (nor need an env for HER).
         custom_objects = {"buffer_size": 1, "replay_buffer_class": None, "replay_buffer_kwargs": {}}
     model = algorithm_class.load(files.model, device=device, custom_objects=custom_objects)

@@ -71,10 +71,10 @@ def _hyperparameters(args: Train) -> Any:
         value = getattr(args, name)
         if value is None:
             continue
-        if args.algo == "ppo" and name in OFF_POLICY_ONLY:
-            raise CommandError(f"--{name.replace('_', '-')} applies to sac and td3 only")
-        if args.algo != "ppo" and name in PPO_ONLY:
-            raise CommandError(f"--{name.replace('_', '-')} applies to ppo only")
+        off_policy = HYPERPARAMETERS[args.algo].off_policy
+        if (name in OFF_POLICY_ONLY and not off_policy) or (name in PPO_ONLY and off_policy):
+            which = [n for n, hp in HYPERPARAMETERS.items() if hp.off_policy == (name in OFF_POLICY_ONLY)]
+            raise CommandError(f"--{name.replace('_', '-')} applies to {' and '.join(which)} only")
         overrides[name] = tuple(value) if name == "net_arch" else value
     if overrides.get("her") and "observation" not in overrides:
         overrides["observation"] = "goal_dict"  # HER relabels the Dict's desired_goal
