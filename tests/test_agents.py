@@ -3,11 +3,6 @@
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
-from pathlib import Path
-
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -17,28 +12,8 @@ import nav_gym
 from agents.loading import TrainedPolicy
 from agents.residual import REFERENCE_KEY, ResidualActionWrapper, combine_actions
 
-REPO = Path(__file__).resolve().parents[1]
 N = 7
 EPISODE_STEPS = 20
-TINY = ["--max-episode-steps", str(EPISODE_STEPS), "--net-arch", "32", "32", "--batch-size", "32",
-        "--learning-starts", "50", "--buffer-size", "2000", "--no-progress-bar", "--verbose", "0"]
-
-
-def _python_env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    env["PYTHONWARNINGS"] = "ignore"
-    return env
-
-
-def _error_lines(stderr: str) -> list[str]:
-    """Returns the lines of stderr without PyBullet's import banner ("pybullet build time: ...")."""
-    return [line for line in stderr.splitlines() if line.strip() and not line.startswith("pybullet build time")]
-
-
-def _train(*argv: str, timeout: float = 240) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(REPO / "train.py"), *argv], capture_output=True, text=True,
-                          env=_python_env(), cwd=REPO, timeout=timeout)
 
 
 # ---------------------------------------------------------------------------------------------- stubs
