@@ -24,11 +24,17 @@ SECTION = re.compile(r"(?<![\w./-])(docs/[\w-]+\.md)(?:'s|,) \"([^\"]+)\"")
 OUTSIDE = re.compile(r"facts\.md|\.\./shared|(?<![\w.])/work/")
 
 
+SOURCE_DIRS = ("nav_gym", "baselines", "agents", "scripts", "tests", ".ci")
+"""The folders of the repo's own sources (not build/ or a venv that an install may leave in the checkout)."""
+
+
 def _scanned() -> list[Path]:
-    files = [p for pattern in ("*.py", "*.sh", "*.toml") for p in ROOT.rglob(pattern)]
+    patterns = ("*.py", "*.sh", "*.toml")
+    files = [p for pattern in patterns for p in ROOT.glob(pattern)]
+    files += [p for folder in SOURCE_DIRS for pattern in patterns for p in (ROOT / folder).rglob(pattern)]
+    files += [ROOT / ".ci" / "run"] if (ROOT / ".ci" / "run").is_file() else []
     files += list((ROOT / "docs").glob("*.md"))
-    return sorted(p for p in files if p.relative_to(ROOT).parts[0] not in ("results", ".git") and
-                  "__pycache__" not in p.parts and p.name != Path(__file__).name)
+    return sorted({p for p in files if "__pycache__" not in p.parts and p.name != Path(__file__).name})
 
 
 def _resolves(path: str, output: bool) -> bool:
