@@ -30,7 +30,7 @@ import pandas as pd
 from agents.study import METHODS, StudyConfig, plan, write_json_atomic
 from nav_gym.suites import SETTINGS
 
-__all__ = ["write_report", "load_records", "pooled_rows", "go_no_go", "steps_to_reach", "mean_curve"]
+__all__ = ["write_report", "load_records", "pooled_rows", "go_no_go", "steps_to_reach", "mean_curve", "study_walls"]
 
 BAR_SETTING, BAR_METHOD, BAR_BASELINE = "cluttered", "residual_sac", "reference"
 COLLISION_MARGIN = 0.01
@@ -126,17 +126,33 @@ def _git_commit() -> str | None:
         return None
 
 
-def _walls(out: Path) -> tuple[float, float]:
-    """Returns (wall time of every invocation so far, compute time of every finished task) in seconds."""
+def study_walls(out: Path) -> tuple[float, float]:
+    """Returns (wall time of every invocation so far, compute time of every finished task) in seconds.
+
+    An invocation's wall is what its "end" or "interrupted" event says; one that was killed (the end
+    of a session) logged neither, and counts from its "start" to the last event it logged.
+    """
     wall = compute = 0.0
     path = out / "log.jsonl"
+    started = last = None  # the open invocation's start, and the time of the last event logged since
+
+    def close() -> float:
+        return (last - started).total_seconds() if started is not None and last is not None else 0.0
+
     for line in (path.read_text(encoding="utf-8").splitlines() if path.is_file() else []):
         event = json.loads(line)
+        at = datetime.datetime.fromisoformat(event["at"]) if "at" in event else None
+        if event["event"] == "start":
+            wall += close()
+            started, last = at, at
+            continue
+        last = at if at is not None else last
         if event["event"] in ("end", "interrupted"):
             wall += event["wall"]
+            started = last = None
         elif event["event"] == "done":
             compute += event["wall"]
-    return wall, compute
+    return wall + close(), compute
 
 
 def _pct(rate: float, interval: Sequence[float]) -> str:
@@ -189,7 +205,7 @@ def write_report(out: Path, config: StudyConfig, command: Sequence[str], failure
              for r in summary_records if r["setting"] == "shelf"}
     failed = [name for name, check in checks.items() if check["passed"] is not True]
     missing = [t.label for t in plan(config) if not (out / t.directory / "result.json").is_file()]
-    wall, compute = _walls(out)
+    wall, compute = study_walls(out)
     line = shlex.join(command)
     summary = {
         "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),

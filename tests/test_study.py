@@ -249,3 +249,18 @@ def test_portable_command_writes_paths_under_the_root_relative_and_keeps_the_res
     command = ["nav-gym-compare", "--out", str(inside), "--cpus", "2", "--address", str(outside)]
     assert portable_command(command, root=tmp_path) == [
         "nav-gym-compare", "--out", "results/comparison", "--cpus", "2", "--address", "/elsewhere/study"]
+
+
+def test_study_walls_counts_a_killed_invocation_up_to_its_last_event(tmp_path):
+    from agents.study_report import study_walls
+
+    events = [
+        {"at": "2026-01-01T10:00:00+00:00", "event": "start"},
+        {"at": "2026-01-01T10:20:00+00:00", "event": "done", "wall": 600.0},
+        {"at": "2026-01-01T10:30:00+00:00", "event": "done", "wall": 900.0},  # then killed: no end event
+        {"at": "2026-01-01T12:00:00+00:00", "event": "start"},
+        {"at": "2026-01-01T12:10:00+00:00", "event": "done", "wall": 300.0},
+        {"at": "2026-01-01T12:15:00+00:00", "event": "end", "wall": 1000.0},
+    ]
+    (tmp_path / "log.jsonl").write_text("".join(json.dumps(e) + "\n" for e in events))
+    assert study_walls(tmp_path) == (30 * 60 + 1000.0, 1800.0)
