@@ -24,6 +24,7 @@ from nav_gym.policies import Policy
 from nav_gym.config import SCENARIOS, EnvConfig
 from nav_gym.episode import RECORD_KEYS, run_episode
 from nav_gym.robots import ROBOTS
+from nav_gym.suites import DEFAULT_SUITE
 
 __all__ = ["DEFAULT_SEED", "DEFAULT_EPISODES", "DEFAULT_SUITE", "SetupError", "Interrupted", "Policy", "PolicySpec",
            "builtin_policy_names", "resolve_policy", "resolve_scenarios", "default_workers", "make_env",
@@ -35,9 +36,6 @@ trained policy is never evaluated on an episode it was trained on."""
 
 DEFAULT_EPISODES = 100
 """Episodes per scenario of the default suite."""
-
-DEFAULT_SUITE: tuple[str, ...] = ("sparse",)
-"""Scenarios of the default suite (``nav-gym evaluate`` without ``--scenario``, built-in policies)."""
 
 _NOT_INHERITED = ("render_mode",)
 """gym.make keywords a saved policy's settings never pass on to the evaluation's environment."""

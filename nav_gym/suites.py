@@ -1,7 +1,8 @@
 """The evaluation suites as data: which robots, scenarios and policies are measured, on which episodes.
 
-One definition read by every consumer (the comparison study in :mod:`agents.study`; the command
-line and ``scripts/reference_suite.sh`` are to read it too). Policies are named, not imported:
+One definition read by every consumer: the command line's default (:data:`DEFAULT_SUITE`, through
+:mod:`nav_gym.runner`), the comparison study (:mod:`agents.study`) and ``scripts/reference_suite.sh``
+(:data:`REFERENCE_SUITE`). Policies are named, not imported:
 ``nav_gym`` never imports ``baselines`` or ``agents``; the names resolve where policies are built.
 
 The held-out episodes are those of :mod:`nav_gym.evaluation`: episode i resets with seed
@@ -16,13 +17,16 @@ from typing import Any
 from nav_gym.config import SCENARIOS, EnvConfig
 from nav_gym.robots import ROBOTS
 
-__all__ = ["Suite", "SETTINGS", "REFERENCE_POLICIES", "REFERENCE_SUITE", "setting"]
+__all__ = ["Suite", "SETTINGS", "DEFAULT_SUITE", "REFERENCE_POLICIES", "REFERENCE_SUITE", "setting"]
 
 SETTINGS: dict[str, tuple[str, dict[str, Any]]] = {
     **{name: (name, {}) for name in SCENARIOS},
     "cluttered_noisy": ("cluttered", {"sensor_noise_std": 0.01, "sensor_dropout": 0.05}),
 }
 """Setting name -> (scenario, EnvConfig fields): a scenario as it is, or with changed settings."""
+
+DEFAULT_SUITE: tuple[str, ...] = ("sparse",)
+"""The scenarios ``nav-gym evaluate`` runs when given none (and the policy is not a saved run)."""
 
 REFERENCE_POLICIES: tuple[str, ...] = ("reference", "no_null_space", "no_obstacles")
 """The paper's controller and its two ablations (``baselines.POLICIES``' names)."""
@@ -58,5 +62,7 @@ class Suite:
             raise ValueError(f"episodes must be an integer >= 1, got {self.episodes!r}")
 
 
-REFERENCE_SUITE = Suite(robots=("kuka_iiwa", "panda"), settings=tuple(SCENARIOS), policies=REFERENCE_POLICIES)
-"""The reference controller and its ablations on every scenario, both robots (README's first table)."""
+REFERENCE_SUITE = Suite(robots=("kuka_iiwa", "panda"), settings=tuple(SCENARIOS),
+                        policies=("reference", "reference_as_printed", "no_null_space", "no_obstacles"))
+"""The reference controller, the controller as printed and the two ablations on every scenario, both
+robots: what ``scripts/reference_suite.sh`` runs (the README's reference tables)."""

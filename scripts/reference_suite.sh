@@ -7,26 +7,30 @@
 # (a run.json present) are skipped, so an interrupted suite resumes where it stopped.
 # Usage: bash scripts/reference_suite.sh [episodes] [workers] [policies...]
 #   then: python scripts/suite_table.py results/reference_suite/<version>  (the README's table)
-#   (default policies: reference reference_as_printed no_null_space no_obstacles; SCENARIOS="empty sparse"
-#   in the environment restricts the scenarios, default all)
+#   The suite is nav_gym.suites.REFERENCE_SUITE: its robots, its scenarios, its policies (the
+#   default; name some to run only those) and its episodes (the default). SCENARIOS="empty sparse"
+#   in the environment restricts the scenarios.
 set -euo pipefail
-episodes="${1:-100}"
+python=${PYTHON:-python}
+suite() { "$python" -c "from nav_gym.suites import REFERENCE_SUITE, setting; s = REFERENCE_SUITE; $1"; }
+episodes="${1:-$(suite 'print(s.episodes)')}"
 workers="${2:-1}"
 shift $(( $# > 2 ? 2 : $# ))
 policies=("$@")
-[ ${#policies[@]} -eq 0 ] && policies=(reference reference_as_printed no_null_space no_obstacles)
-python=${PYTHON:-python}
+[ ${#policies[@]} -eq 0 ] && read -r -a policies <<< "$(suite 'print(*s.policies)')"
+read -r -a robots <<< "$(suite 'print(*s.robots)')"
+suite_scenarios=$(suite 'assert all(not setting(n)[1] for n in s.settings), "settings with fields need --env"; print(*(setting(n)[0] for n in s.settings))')
 env_id=$("$python" -c "import nav_gym; print(nav_gym.ENV_ID)")
 version="${env_id##*-}"
 commit=$(git rev-parse HEAD 2>/dev/null || echo unknown)
 dirty=$(git status --porcelain --untracked-files=no 2>/dev/null | grep -q . && echo true || echo false)
 for policy in "${policies[@]}"; do
-  for robot in kuka_iiwa panda; do
+  for robot in "${robots[@]}"; do
     out="results/reference_suite/${version}/${robot}/${policy}"
     [ -f "$out/run.json" ] && { echo "skip $out (done)"; continue; }
     video=(--no-video)
     [ "$policy" = reference ] && video=()
-    command=(nav-gym evaluate --policy "$policy" --robot "$robot" --scenario ${SCENARIOS:-all} --episodes "$episodes"
+    command=(nav-gym evaluate --policy "$policy" --robot "$robot" --scenario ${SCENARIOS:-$suite_scenarios} --episodes "$episodes"
              --workers "$workers" --out "$out" --quiet "${video[@]}")
     "${command[@]}"
     "$python" - "$out" "$env_id" "$commit" "$dirty" "${command[*]}" <<'EOF'
