@@ -120,7 +120,7 @@ def _illustrate(runner: _Runner, output: EvaluationOutput, records: list[dict[st
             render = video and index == ordered[0]["episode"]
             video_path = output.folder / "videos" / f"{name}-episode{index}.mp4"
             plot_path = output.folder / "plots" / f"{name}-episode{index}-{record['outcome']}.png"
-            have = [p for p in (video_path, video_path.with_suffix(".gif"), plot_path) if p.exists()]
+            have = [p for p in (video_path, plot_path) if p.exists()]
             if (not render or any(p.parent.name == "videos" for p in have)) and (index not in picked or plot_path in have):
                 for path in have:  # a resumed, complete evaluation: already illustrated
                     output.note(path)
