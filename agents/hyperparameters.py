@@ -93,8 +93,8 @@ class _OffPolicyHyperparameters:
         _common_off_policy_checks(self)
 
     def algorithm_kwargs(self, action_dim: int) -> dict[str, Any]:
-        """Returns the constructor arguments of this algorithm's SB3 class beyond the shared off-policy ones."""
-        raise NotImplementedError
+        """Returns the constructor arguments of this algorithm's SB3 class beyond the shared off-policy ones; none by default."""
+        return {}
 
     def initialise(self, model: BaseAlgorithm) -> None:
         """Sets what the SB3 constructor cannot (a layer's initial weights); nothing by default."""

@@ -20,6 +20,7 @@ A new sensor type is its module and one line here (``docs/extending.md``).
 
 from __future__ import annotations
 
+import abc
 import importlib
 from typing import TYPE_CHECKING, Any
 
@@ -39,7 +40,7 @@ SENSOR_TYPES: dict[str, str] = {
 """Sensor name (an ``EnvConfig.sensors`` entry and its ``observation_layout`` key) -> "module:Class"."""
 
 
-class Sensor:
+class Sensor(abc.ABC):
     """One sensor of the arm: geometry, reading and observation space.
 
     Subclasses are built as ``cls(config, kinematic_model, world)`` (the checked settings, the
@@ -53,10 +54,10 @@ class Sensor:
     space: spaces.Box
     """The flat float32 box that every reading lies in."""
 
+    @abc.abstractmethod
     def read(self, x_points: np.ndarray, rotations: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Returns the reading (flat float64, inside ``space``) at detection points x_i (nd, 3) whose
         frames have world rotations (nd, 3, 3); ``rng`` (the environment's) draws any noise."""
-        raise NotImplementedError(f"{type(self).__name__} must define read()")
 
     def detected_points(self, x_points: np.ndarray, rotations: np.ndarray, reading: np.ndarray) -> np.ndarray:
         """Returns the world points (k, 3) where ``reading`` places obstacles, for rendering; none by default."""

@@ -200,5 +200,8 @@ def test_without_sensors_the_observation_is_proprioception_alone():
 
 
 def test_a_sensor_without_read_says_so():
-    with pytest.raises(NotImplementedError, match="read"):
-        Sensor().read(np.zeros((1, 3)), np.eye(3)[None], np.random.default_rng(0))
+    class NoRead(Sensor):
+        pass
+
+    with pytest.raises(TypeError, match="read"):  # at construction, before any episode runs
+        NoRead()

@@ -14,26 +14,18 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 import nav_gym
 from agents.loading import load_trained_policy, run_files
+from subprocess_env import REPO, python_env
 
-REPO = Path(__file__).resolve().parents[1]
 N = 7
 EPISODE_STEPS = 20
 TINY = ["--max-episode-steps", str(EPISODE_STEPS), "--net-arch", "32", "32", "--batch-size", "32",
         "--learning-starts", "50", "--buffer-size", "2000", "--no-progress-bar", "--verbose", "0"]
-
-
-def _python_env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    env["PYTHONWARNINGS"] = "ignore"
-    return env
 
 
 def _error_lines(stderr: str) -> list[str]:
@@ -43,7 +35,7 @@ def _error_lines(stderr: str) -> list[str]:
 
 def _train(*argv: str, timeout: float = 240) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, str(REPO / "train.py"), *argv], capture_output=True, text=True,
-                          env=_python_env(), cwd=REPO, timeout=timeout)
+                          env=python_env(), cwd=REPO, timeout=timeout)
 
 
 # ---------------------------------------------------------------------------------------------- train.py
@@ -122,7 +114,7 @@ def test_evaluate_cli_runs_a_trained_policy(trained_run, tmp_path):
     out, _ = trained_run
     result = subprocess.run([sys.executable, "-m", "nav_gym.cli", "evaluate", "--policy", str(out), "--episodes", "1",
                              "--scenario", "sparse", "--no-video", "--no-plots", "--quiet", "--out",
-                             str(tmp_path / "eval")], capture_output=True, text=True, env=_python_env(),
+                             str(tmp_path / "eval")], capture_output=True, text=True, env=python_env(),
                             cwd=tmp_path, timeout=240)
     assert result.returncode == 0, result.stderr[-3000:]
 
@@ -179,7 +171,7 @@ def test_ctrl_c_saves_a_loadable_checkpoint(tmp_path):
     process = subprocess.Popen(
         [sys.executable, str(REPO / "train.py"), "--total-timesteps", "100000", "--n-envs", "2", "--eval-freq", "0",
          "--out-dir", str(out), *TINY], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        env=_python_env(), cwd=REPO, start_new_session=True)
+        env=python_env(), cwd=REPO, start_new_session=True)
     try:
         deadline = time.monotonic() + 120
         while not list((out / "tb").rglob("events.out.tfevents.*")) and time.monotonic() < deadline:

@@ -16,23 +16,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from subprocess_env import REPO, python_env
 
-REPO = Path(__file__).resolve().parents[1]
 EPISODE_STEPS = 20
 TINY = ["--max-episode-steps", str(EPISODE_STEPS), "--net-arch", "32", "32", "--batch-size", "32",
         "--learning-starts", "50", "--no-progress-bar", "--verbose", "0", "--eval-freq", "0"]
 
 
-def _env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    env["PYTHONWARNINGS"] = "ignore"
-    return env
-
-
 def _train(*argv: str, timeout: float = 300) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, str(REPO / "train.py"), *argv], capture_output=True, text=True,
-                          env=_env(), cwd=REPO, timeout=timeout)
+                          env=python_env(), cwd=REPO, timeout=timeout)
 
 
 def _error_lines(stderr: str) -> list[str]:
@@ -50,7 +43,7 @@ class _Training:
 
     def __init__(self, *argv: str) -> None:
         self.process = subprocess.Popen([sys.executable, str(REPO / "train.py"), *argv], stdout=subprocess.PIPE,
-                                        stderr=subprocess.PIPE, text=True, env=_env(), cwd=REPO,
+                                        stderr=subprocess.PIPE, text=True, env=python_env(), cwd=REPO,
                                         start_new_session=True)
         self.err: list[str] = []
         self.out: list[str] = []
