@@ -183,10 +183,12 @@ def plan(config: StudyConfig) -> list[Task]:
             method = METHODS[method_name]
             if not method.learned:
                 tasks.append(Task(name, method_name, None, {"kind": "evaluate", "policy": method_name, **common}))
-    for name in config.settings:
-        scenario, _ = SETTINGS[name]
-        for method_name in config.learned:
-            method = METHODS[method_name]
+    # Runs method by method, in the order of config.methods (the residual SAC of the bar first): Ray starts
+    # tasks in the order they are submitted, so a study cut short holds whole methods, not whole settings.
+    for method_name in config.learned:
+        method = METHODS[method_name]
+        for name in config.settings:
+            scenario, _ = SETTINGS[name]
             for seed in config.seeds:
                 spec = {"kind": "train", "algo": method.algo, "residual": method.residual, "seed": seed,
                         "timesteps": config.timesteps, "train_argv": train_argv(config, name, method, seed),

@@ -38,6 +38,10 @@ def test_default_study_is_issue_8s_and_its_runs_parse_as_train_py_arguments():
     assert {(t.setting, t.method, t.seed) for t in runs} == {
         (s, m, k) for s in ("cluttered", "shelf", "sparse") for m in ("residual_sac", "pure_sac", "residual_td3")
         for k in (0, 1, 2)}
+    # The built-in evaluations come first, then whole methods in the order of config.methods, so that a study
+    # cut short at a session's end holds every setting of residual SAC before any run of the others.
+    assert tasks[:len(builtins)] == builtins
+    assert [t.method for t in runs] == sorted((t.method for t in runs), key=config.methods.index)
     for task in tasks:
         assert task.spec["robot"] == "kuka_iiwa"
         assert (task.spec["eval_episodes"], task.spec["eval_seed"]) == (100, DEFAULT_SEED)
