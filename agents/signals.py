@@ -25,7 +25,8 @@ from typing import Any
 
 from stable_baselines3.common.callbacks import BaseCallback
 
-__all__ = ["StopSignals", "StopTrainingOnSignal", "ignore_stop_signals", "exit_code"]
+__all__ = ["StopSignals", "StopTrainingOnSignal", "StopSignal", "interrupt_on_stop_signals", "ignore_stop_signals",
+           "exit_code"]
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _DEFAULTS = {signal.SIGINT: (signal.default_int_handler,), signal.SIGTERM: (signal.SIG_DFL,)}
@@ -40,6 +41,48 @@ def ignore_stop_signals() -> None:
     """Ignores SIGINT and SIGTERM in this process (a vectorised env's worker)."""
     for signum in _SIGNALS:
         signal.signal(signum, signal.SIG_IGN)
+
+
+class StopSignal(KeyboardInterrupt):
+    """The KeyboardInterrupt that :func:`interrupt_on_stop_signals` raises; ``signum`` says which signal it was."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def interrupt_on_stop_signals() -> Iterator[None]:
+    """Inside the block the first SIGINT or SIGTERM raises :class:`StopSignal`; later ones, while that stop is
+    under way (cancelling, shutting down), are ignored.
+
+    Unlike :class:`StopSignals` it replaces whatever handler is there (the Ray driver's own SIGTERM
+    handler aborts the process), except an ignored signal (SIGINT under ``nohup ... &``) that stays
+    ignored. On exit the previous Python handlers come back; one Python cannot restore (installed by C
+    code) becomes the default.
+    """
+    received: int | None = None
+
+    def handler(signum: int, frame: Any) -> None:
+        nonlocal received
+        if received is None:
+            received = signum
+            raise StopSignal(signum)
+
+    previous: dict[int, Any] = {}
+    for signum in _SIGNALS:
+        if signal.getsignal(signum) != signal.SIG_IGN:
+            previous[signum] = signal.signal(signum, handler)
+    try:
+        yield
+    except KeyboardInterrupt as error:
+        if received is not None and not isinstance(error, StopSignal):
+            # Library code caught ours and raised a KeyboardInterrupt of its own (Ray's wait does).
+            raise StopSignal(received) from error
+        raise
+    finally:
+        for signum, handler_before in previous.items():
+            signal.signal(signum, signal.SIG_DFL if handler_before is None else handler_before)
 
 
 class StopSignals:

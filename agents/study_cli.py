@@ -11,12 +11,14 @@ Examples::
 (``nav-gym-compare ...`` and ``python -m agents.study_cli ...`` are the same command.) Without
 ``--address`` a local Ray instance with one CPU per core (``--cpus`` to change it) runs one task
 per CPU. Exit status: 0 every task done, 1 some task failed twice (the report covers the rest),
-2 bad arguments, 130 interrupted.
+2 bad arguments, 130 stopped by SIGINT (Ctrl-C), 143 by SIGTERM: either cancels the running
+tasks, logs the stop and shuts the local Ray instance down.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -60,10 +62,14 @@ class Compare:
                                git_commit=self.git_commit)
         except ValueError as error:
             raise CommandError(str(error)) from None
-        except KeyboardInterrupt:
+        except KeyboardInterrupt as stop:
+            from agents.signals import exit_code, ignore_stop_signals
+
+            if process:  # the process exits next: a signal pressed again must not turn that into a traceback
+                ignore_stop_signals()
             print("nav-gym compare: stopped; finished tasks are kept, run the same command again to resume",
                   file=sys.stderr)
-            return 130
+            return exit_code(getattr(stop, "signum", signal.SIGINT))
         return 1 if failed else 0
 
     def argv(self) -> list[str]:

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from agents.study import METHODS, StudyConfig, Task, env_kwargs, is_done, plan, read_json, write_json_atomic
+from agents.signals import interrupt_on_stop_signals
 from agents.study_tasks import KEPT_RUN_FILES, commit, execute
 from nav_gym.suites import SETTINGS
 
@@ -177,8 +178,6 @@ def run_study(config: StudyConfig, out: Path, *, command: Sequence[str], address
     Raises ValueError if `out` holds a finished task of a different study (see agents.study.is_done).
     """
     from agents import study_ray
-    from agents.study_report import write_report
-
     from agents.study_adapter import check_train_argv
 
     out = Path(out)
@@ -191,21 +190,41 @@ def run_study(config: StudyConfig, out: Path, *, command: Sequence[str], address
     print(f"study in {out}: {len(tasks)} task(s), {len(done)} done (skipped), {len(todo)} to run")
     for task in tasks:
         print(f"  {'done ' if task in done else 'to do'} {task.label}")
-    started = False
     if dry_run:
-        cpus = num_cpus or os.cpu_count() or 1
-    else:
-        started = study_ray.connect(address, num_cpus)
-        cpus = study_ray.cluster_cpus()
+        _print_estimate(out, config, todo, num_cpus or os.cpu_count() or 1)
+        return 0
+    started = study_ray.connect(address, num_cpus)
+    try:
+        # After connecting: Ray's driver installs a SIGTERM handler of its own that aborts the process and
+        # leaves the running tasks behind as orphaned workers. Ours raises instead, so that the running tasks
+        # are cancelled, the stop is logged and the local Ray instance is shut down (below).
+        with interrupt_on_stop_signals():
+            _print_estimate(out, config, todo, study_ray.cluster_cpus())
+            return _run(out, config, command, todo, attempts, git_commit)
+    finally:
+        if started:
+            import ray
+
+            ray.shutdown()
+
+
+def _print_estimate(out: Path, config: StudyConfig, todo: list[Task], cpus: int) -> None:
     print("cost estimate (runs x steps / steps/s, then shared over the CPUs):")
     for line in estimate(out, config, todo, cpus):
         print(line)
-    if dry_run:
-        return 0
+
+
+def _run(out: Path, config: StudyConfig, command: list[str], todo: list[Task], attempts: int,
+         git_commit: bool) -> int:
+    """Schedules `todo` (then the videos) on the connected Ray cluster, reports; returns the failed tasks."""
+    from agents import study_ray
+    from agents.study_report import write_report
+
     out.mkdir(parents=True, exist_ok=True)
     shutil.rmtree(out / ".staging", ignore_errors=True)  # what an interrupted invocation was writing
     start = time.perf_counter()
-    _log(out, {"event": "start", "command": list(command), "todo": [t.label for t in todo], "cpus": cpus})
+    _log(out, {"event": "start", "command": list(command), "todo": [t.label for t in todo],
+               "cpus": study_ray.cluster_cpus()})
 
     def on_failure(failure: dict[str, Any]) -> None:
         again = "retrying" if failure["retried"] else "giving up"
@@ -250,10 +269,6 @@ def run_study(config: StudyConfig, out: Path, *, command: Sequence[str], address
         raise
     finally:
         shutil.rmtree(out / ".staging", ignore_errors=True)
-        if started:
-            import ray
-
-            ray.shutdown()
     wall = time.perf_counter() - start
     _log(out, {"event": "end", "wall": wall, "failed": [f["label"] for f in failures]})
     write_report(out, config, command, failures)
