@@ -83,7 +83,7 @@ def load_newest(candidates: list[tuple[int, str]], venv: Any, *, algorithm: str,
     """
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from agents.sb3 import algorithm_class
+    from agents.sb3 import algorithm_class, folderless_logger
 
     failures = []
     for _, path in candidates:
@@ -97,6 +97,8 @@ def load_newest(candidates: list[tuple[int, str]], venv: Any, *, algorithm: str,
                 wrapped.training, wrapped.norm_reward = True, normalize_reward
             model = algorithm_class(algorithm, residual).load(files.model, env=wrapped, device="cpu",
                                                tensorboard_log=tensorboard_log, verbose=verbose)
+            if tensorboard_log is None:
+                model.set_logger(folderless_logger(verbose))
             return model, files, wrapped
         except Exception as e:  # noqa: BLE001  (a damaged file: try the next older model)
             failures.append(f"{os.path.basename(path)}: {' '.join(str(e).split())[:200]}")

@@ -9,6 +9,7 @@ combined action is exactly the reference's.
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Sequence
 from typing import Any
 
@@ -17,6 +18,7 @@ import torch as th
 from stable_baselines3 import PPO, SAC, TD3, HerReplayBuffer
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.logger import HumanOutputFormat, Logger
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from torch import nn
 
@@ -100,7 +102,18 @@ def make_model(algorithm: str, env: VecEnv, hyperparameters: Hyperparameters | N
                     policy_kwargs=policy_kwargs, **common)
     if residual:
         zero_init_residual(model)
+    if tensorboard_log is None:
+        model.set_logger(folderless_logger(verbose))
     return model
+
+
+def folderless_logger(verbose: int) -> Logger:
+    """Returns SB3's logger without a folder: stdout only with ``verbose`` >= 1, else nothing.
+
+    Without TensorBoard, SB3's own logger (``configure(None, ...)`` in every ``learn()``) creates an
+    empty ``<tmp>/SB3-<date>`` folder per call and leaves it behind.
+    """
+    return Logger(folder=None, output_formats=[HumanOutputFormat(sys.stdout)] if verbose >= 1 else [])
 
 
 def _last_linear(module: nn.Module) -> nn.Linear:
