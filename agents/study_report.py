@@ -27,14 +27,17 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from agents.study import METHODS, StudyConfig, plan, write_json_atomic
+from agents.study import METHODS, StudyConfig, plan, read_json, write_json_atomic
 from nav_gym.suites import SETTINGS
 
-__all__ = ["write_report", "load_records", "pooled_rows", "go_no_go", "steps_to_reach", "mean_curve", "study_walls"]
+__all__ = ["write_report", "load_records", "pooled_rows", "go_no_go", "steps_to_reach", "mean_curve", "study_walls",
+           "source_commit", "task_commits"]
 
 BAR_SETTING, BAR_METHOD, BAR_BASELINE = "cluttered", "residual_sac", "reference"
 COLLISION_MARGIN = 0.01
 REPO = Path(__file__).resolve().parents[1]
+SOURCE_FOLDERS = ("nav_gym", "baselines", "agents", "train.py", "pyproject.toml")
+"""What a task runs: a change here that is not committed makes the recorded commit "-dirty"."""
 
 
 def load_records(path: Path, setting: str, method: str, seed: int | None) -> pd.DataFrame:
@@ -118,12 +121,29 @@ def go_no_go(config: StudyConfig, by: dict[tuple[str, str], dict[str, Any]]) -> 
     return {"success_above_reference": above, "collisions": collisions, "pooled_episodes": pooled}
 
 
-def _git_commit() -> str | None:
+def source_commit() -> str | None:
+    """Returns the git commit of the code that runs (this checkout's HEAD), with ``-dirty`` if its source
+    folders have uncommitted changes, or None outside a git checkout."""
     try:
-        done = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True, timeout=5)
-        return done.stdout.strip() or None
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True, timeout=5)
+        if head.returncode != 0 or not head.stdout.strip():
+            return None
+        status = subprocess.run(["git", "status", "--porcelain", "--", *SOURCE_FOLDERS], cwd=REPO,
+                                capture_output=True, text=True, timeout=5)
+        return head.stdout.strip() + ("-dirty" if status.stdout.strip() else "")
     except (OSError, subprocess.SubprocessError):
         return None
+
+
+def task_commits(out: Path, config: StudyConfig) -> dict[str, str | None]:
+    """Returns {task label: the commit its code ran at} of the finished tasks (None: not recorded, the tasks
+    finished before result.json carried it)."""
+    commits = {}
+    for task in plan(config):
+        result = read_json(out / task.directory / "result.json")
+        if result is not None:
+            commits[task.label] = result.get("git_commit")
+    return commits
 
 
 def study_walls(out: Path) -> tuple[float, float]:
@@ -206,19 +226,25 @@ def write_report(out: Path, config: StudyConfig, command: Sequence[str], failure
     failed = [name for name, check in checks.items() if check["passed"] is not True]
     missing = [t.label for t in plan(config) if not (out / t.directory / "result.json").is_file()]
     wall, compute = study_walls(out)
+    commits = task_commits(out, config)
     line = shlex.join(command)
     summary = {
         "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "git_commit": _git_commit(), "command": line, "wall_time_s": wall, "task_compute_s": compute,
+        "git_commit": source_commit(), "command": line, "wall_time_s": wall, "task_compute_s": compute,
         "env_id": nav_gym.ENV_ID, "study": dataclasses.asdict(config), "records": summary_records,
         "bar": {"setting": BAR_SETTING, "reached": not failed, "failed_checks": failed, "checks": checks},
         "shelf": shelf,  # the reference stalls at the wall there: how each method's episodes end
         "missing_tasks": missing, "failed_tasks": [{k: f[k] for k in ("label", "attempt", "error")} for f in failures],
+        "task_commits": commits,
     }
     write_json_atomic(summary, out / "summary.json")
     table = _table(summary_records, line, wall, compute)
     table += "\nBar (" + BAR_SETTING + "): " + ("reached." if not failed else "not reached; failed checks: " + "; ".join(
         f"{name} ({checks[name]['detail']})" for name in failed) + ".") + "\n"
+    counts: dict[str, int] = {}
+    for commit in commits.values():
+        counts[commit[:12] if commit else "not recorded"] = counts.get(commit[:12] if commit else "not recorded", 0) + 1
+    table += "\nCode the tasks ran at (git commit: tasks): " + ", ".join(f"{c}: {n}" for c, n in counts.items()) + ".\n"
     if missing:
         table += f"\nMissing ({len(missing)} task(s) not finished): {', '.join(missing)}.\n"
     tmp = out / ".table.md.tmp"

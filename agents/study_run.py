@@ -218,13 +218,14 @@ def _run(out: Path, config: StudyConfig, command: list[str], todo: list[Task], a
          git_commit: bool) -> int:
     """Schedules `todo` (then the videos) on the connected Ray cluster, reports; returns the failed tasks."""
     from agents import study_ray
-    from agents.study_report import write_report
+    from agents.study_report import source_commit, write_report
 
     out.mkdir(parents=True, exist_ok=True)
     shutil.rmtree(out / ".staging", ignore_errors=True)  # what an interrupted invocation was writing
     start = time.perf_counter()
+    code = source_commit()  # before --git-commit adds result commits (they change no code)
     _log(out, {"event": "start", "command": list(command), "todo": [t.label for t in todo],
-               "cpus": study_ray.cluster_cpus()})
+               "cpus": study_ray.cluster_cpus(), "git_commit": code})
 
     def on_failure(failure: dict[str, Any]) -> None:
         again = "retrying" if failure["retried"] else "giving up"
@@ -233,8 +234,9 @@ def _run(out: Path, config: StudyConfig, command: list[str], todo: list[Task], a
 
     def on_result(label: str, files: dict[str, bytes]) -> None:
         task = next(t for t in todo if t.label == label)
+        result = {**json.loads(files["result.json"]), "git_commit": code}  # the driver's: workers may lack git
+        files = {**files, "result.json": (json.dumps(result, indent=2, allow_nan=False) + "\n").encode()}
         commit(out, task.directory, files)
-        result = json.loads(files["result.json"])
         print(f"done {label} in {_hours(result['wall'])}: {result['successes']}/{result['episodes']} successes, "
               f"{result['collisions']} collisions", flush=True)
         _log(out, {"event": "done", "label": label, "wall": result["wall"]})

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from agents.study import METHODS, StudyConfig, Task, is_done, plan
-from agents.study_report import go_no_go, steps_to_reach
+from agents.study_report import go_no_go, source_commit, steps_to_reach
 from agents.study_tasks import commit, curve_rows
 from nav_gym.evaluation import DEFAULT_SEED
 from nav_gym.statistics import wilson_interval
@@ -180,6 +180,11 @@ def test_two_run_study_lands_its_results_and_a_resume_skips_the_finished_run(ray
         assert record["success_ci95"][0] <= record["success_rate"] <= record["success_ci95"][1]
     assert records["residual_sac"]["seeds"] == [0] and records["residual_sac"]["env_steps_per_run"] == 120
     assert summary["bar"]["reached"] is False and summary["missing_tasks"] == []
+    code = source_commit()  # each task records the commit its code ran at
+    assert json.loads((run / "result.json").read_text())["git_commit"] == code
+    assert summary["task_commits"] == {"sparse/reference": code, "sparse/residual_sac/seed0": code}
+    start = json.loads((out / "log.jsonl").read_text().splitlines()[0])
+    assert start["event"] == "start" and start["git_commit"] == code
     assert sorted(p.stem for p in (out / "videos").glob("*.mp4")) == ["sparse-reference", "sparse-residual_sac"]
     assert (out / "learning_curves_sparse.png").read_bytes()[:4] == b"\x89PNG"
 
@@ -268,3 +273,30 @@ def test_study_walls_counts_a_killed_invocation_up_to_its_last_event(tmp_path):
     ]
     (tmp_path / "log.jsonl").write_text("".join(json.dumps(e) + "\n" for e in events))
     assert study_walls(tmp_path) == (30 * 60 + 1000.0, 1800.0)
+
+
+def test_source_commit_is_head_marked_dirty_only_by_uncommitted_source(tmp_path, monkeypatch):
+    import subprocess
+
+    from agents import study_report
+
+    def git(*args):
+        subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *args], cwd=tmp_path, check=True,
+                       capture_output=True)
+
+    monkeypatch.setattr(study_report, "REPO", tmp_path)
+    assert source_commit() is None  # not a git checkout
+    git("init", "-q")
+    (tmp_path / "nav_gym").mkdir()
+    (tmp_path / "nav_gym" / "env.py").write_text("x = 1\n")
+    (tmp_path / "README.md").write_text("text\n")
+    git("add", "-A")
+    git("commit", "-q", "-m", "first")
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=tmp_path, capture_output=True, text=True).stdout.strip()
+    assert source_commit() == head and len(head) == 40
+    (tmp_path / "README.md").write_text("other text\n")  # not code: the commit stays exact
+    (tmp_path / "results").mkdir()
+    (tmp_path / "results" / "new.csv").write_text("1\n")
+    assert source_commit() == head
+    (tmp_path / "nav_gym" / "env.py").write_text("x = 2\n")
+    assert source_commit() == head + "-dirty"
