@@ -30,8 +30,8 @@ import pandas as pd
 from agents.study import METHODS, StudyConfig, plan, read_json, write_json_atomic
 from nav_gym.suites import SETTINGS
 
-__all__ = ["write_report", "load_records", "pooled_rows", "go_no_go", "steps_to_reach", "mean_curve", "study_walls",
-           "source_commit", "task_commits"]
+__all__ = ["write_report", "load_records", "pooled_rows", "go_no_go", "steps_to_reach", "steps_to_reach_reference",
+           "mean_curve", "study_walls", "source_commit", "task_commits"]
 
 BAR_SETTING, BAR_METHOD, BAR_BASELINE = "cluttered", "residual_sac", "reference"
 COLLISION_MARGIN = 0.01
@@ -89,6 +89,19 @@ def steps_to_reach(steps: np.ndarray, success: np.ndarray, target: float) -> int
     below = np.flatnonzero(success.mean(axis=0) < target)
     first = 0 if below.size == 0 else below[-1] + 1
     return int(steps[first]) if first < len(steps) else None
+
+
+NO_REFERENCE_SUCCESS = "n/a (the reference succeeds in no episode)"
+
+
+def steps_to_reach_reference(steps: np.ndarray, success: np.ndarray, reference: float) -> int | str:
+    """Returns the summary's "steps to reach the reference": :func:`steps_to_reach`'s step, "never within
+    budget", or :data:`NO_REFERENCE_SUCCESS` when the reference's success is 0 (every curve "reaches" 0 %
+    at step 0, which says nothing)."""
+    if reference <= 0.0:
+        return NO_REFERENCE_SUCCESS
+    reached = steps_to_reach(steps, success, reference)
+    return "never within budget" if reached is None else reached
 
 
 def _interval(row: dict[str, Any], key: str) -> list[float]:
@@ -217,8 +230,7 @@ def write_report(out: Path, config: StudyConfig, command: Sequence[str], failure
                       "time_to_goal_mean": row["time_to_goal_mean"], "per_seed_success": row["per_seed_success"]}
             curve = mean_curve(out, setting, method, config.seeds) if METHODS[method].learned else None
             if curve is not None and base is not None:
-                reached = steps_to_reach(*curve, base["success_rate"])
-                record["steps_to_reach_reference"] = reached if reached is not None else "never within budget"
+                record["steps_to_reach_reference"] = steps_to_reach_reference(*curve, base["success_rate"])
             summary_records.append(record)
     checks = go_no_go(config, by)
     shelf = {r["method"]: {"success_rate": r["success_rate"], "outcomes": r["outcomes"]}

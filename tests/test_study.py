@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from agents.study import METHODS, StudyConfig, Task, is_done, plan
-from agents.study_report import go_no_go, source_commit, steps_to_reach
+from agents.study_report import (NO_REFERENCE_SUCCESS, go_no_go, source_commit, steps_to_reach,
+                                 steps_to_reach_reference)
 from agents.study_tasks import commit, curve_rows
 from nav_gym.evaluation import DEFAULT_SEED
 from nav_gym.statistics import wilson_interval
@@ -114,6 +115,10 @@ def test_steps_to_reach_the_reference_is_where_the_seed_mean_gets_there_and_stay
     assert steps_to_reach(steps, success, 0.1) == 0
     assert steps_to_reach(steps, success, 0.4) == 30
     assert steps_to_reach(steps, success, 0.41) is None
+    assert steps_to_reach_reference(steps, success, 0.3) == 20
+    assert steps_to_reach_reference(steps, success, 0.41) == "never within budget"
+    # A reference that never succeeds (shelf) is "reached" by any curve at step 0: the summary says so instead.
+    assert steps_to_reach_reference(steps, success, 0.0) == NO_REFERENCE_SUCCESS
 
 
 def _row(successes: int, collisions: int, n: int) -> dict:
