@@ -10,11 +10,12 @@ from __future__ import annotations
 import csv
 import datetime
 import json
+import math
 import os
 import shutil
 import statistics
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +24,7 @@ from agents.signals import interrupt_on_stop_signals
 from agents.study_tasks import KEPT_RUN_FILES, commit, execute
 from nav_gym.suites import SETTINGS
 
-__all__ = ["run_study", "estimate", "portable_command", "DEFAULT_TRAIN_STEPS_PER_SECOND", "DEFAULT_EVAL_SECONDS_PER_EPISODE"]
+__all__ = ["run_study", "estimate", "run_seconds_model", "portable_command", "DEFAULT_TRAIN_STEPS_PER_SECOND", "DEFAULT_EVAL_SECONDS_PER_EPISODE"]
 
 DEFAULT_TRAIN_STEPS_PER_SECOND = 100.0
 """Env steps per second of a default residual SAC run on one core of the 2-core development machine
@@ -71,41 +72,74 @@ def _default_run_seconds(config: StudyConfig, per_episode: float) -> float:
                                                                 + config.eval_episodes) * per_episode
 
 
-def estimate(out: Path, config: StudyConfig, todo: Sequence[Task], cpus: int) -> list[str]:
-    """Returns the lines of the cost estimate of `todo`: runs x steps / measured steps/s, evaluations, wall.
+def run_seconds_model(walls: dict[tuple[str, str], list[float]]) -> Callable[[str, str], float | None]:
+    """Returns seconds(method, setting) of one run, from the finished runs' walls per (method, setting).
 
-    A learned task's steps/s are its env steps over its whole wall time (the 1-step run, training,
-    the curve's and the held-out episodes): the median over this study's finished runs of the
-    method, else of the same algorithm, else modelled from DEFAULT_TRAIN_STEPS_PER_SECOND.
+    A (method, setting) with finished runs is their median. Any other is a multiplicative fit,
+    wall = method's time x setting's factor (Tukey's median polish on log wall), so that pure SAC
+    measured on ``cluttered`` only is scaled by how much longer every method's ``shelf`` runs took;
+    a setting without finished runs gets the median factor. None: the method has no finished run.
     """
-    walls: dict[str, list[float]] = {}
+    logs = {cell: [math.log(w) for w in values] for cell, values in walls.items() if values}
+    methods = {m: 0.0 for m, _ in logs}
+    settings = {s: 0.0 for _, s in logs}
+    for _ in range(20):
+        for m in methods:
+            methods[m] = statistics.median(x - settings[s] for (mm, s), xs in logs.items() if mm == m for x in xs)
+        for s in settings:
+            settings[s] = statistics.median(x - methods[m] for (m, ss), xs in logs.items() if ss == s for x in xs)
+
+    def seconds(method: str, setting: str) -> float | None:
+        if walls.get((method, setting)):
+            return statistics.median(walls[(method, setting)])
+        if method not in methods:
+            return None
+        factor = settings[setting] if setting in settings else statistics.median(settings.values())
+        return math.exp(methods[method] + factor)
+
+    return seconds
+
+
+def estimate(out: Path, config: StudyConfig, todo: Sequence[Task], cpus: int) -> list[str]:
+    """Returns the lines of the cost estimate of `todo`: one per method and setting, evaluations, wall.
+
+    A learned task's time is its whole wall (the 1-step run, training, the curve's and the held-out
+    episodes), from this study's finished runs (:func:`run_seconds_model`); a method without any is
+    scaled from the same algorithm's, else modelled from DEFAULT_TRAIN_STEPS_PER_SECOND.
+    """
+    walls: dict[tuple[str, str], list[float]] = {}
     episode_seconds: list[float] = []
     for task in plan(config):
         result = read_json(out / task.directory / "result.json")
         if result is None:
             continue
         if task.seed is not None:
-            walls.setdefault(task.method, []).append(result["wall"])
+            walls.setdefault((task.method, task.setting), []).append(result["wall"])
         else:
             episode_seconds.append(result["wall"] / max(result["episodes"], 1))
     per_episode = statistics.median(episode_seconds) if episode_seconds else DEFAULT_EVAL_SECONDS_PER_EPISODE
+    model = run_seconds_model(walls)
     lines, total = [], 0.0
     for method in config.learned:
-        runs = [t for t in todo if t.method == method]
-        if not runs:
-            continue
-        same_algo = [w for m, values in walls.items() if METHODS[m].algo == METHODS[method].algo for w in values]
-        if walls.get(method):
-            run_seconds, source = statistics.median(walls[method]), f"measured on {len(walls[method])} finished run(s)"
-        elif same_algo:
-            run_seconds, source = statistics.median(same_algo), f"measured on {len(same_algo)} {METHODS[method].algo} run(s)"
-        else:
-            run_seconds = _default_run_seconds(config, per_episode)
-            source = f"modelled: {DEFAULT_TRAIN_STEPS_PER_SECOND:.0f} training steps/s plus the evaluation episodes"
-        rate = config.timesteps / run_seconds
-        total += len(runs) * run_seconds
-        lines.append(f"  {method}: {len(runs)} run(s) x {config.timesteps} steps / {rate:.1f} steps/s ({source}) "
-                     f"= {_hours(len(runs) * run_seconds)} of one core; one run ~{_hours(run_seconds)}")
+        for setting in config.settings:
+            runs = [t for t in todo if t.method == method and t.setting == setting]
+            if not runs:
+                continue
+            run_seconds = model(method, setting)
+            measured = len(walls.get((method, setting), []))
+            source = f"measured on {measured} finished run(s)" if measured else "fitted on the finished runs"
+            if run_seconds is None:
+                same_algo = [model(m, setting) for m in config.learned
+                             if METHODS[m].algo == METHODS[method].algo and model(m, setting) is not None]
+                if same_algo:
+                    run_seconds, source = statistics.median(same_algo), f"{METHODS[method].algo}'s other runs"
+                else:
+                    run_seconds = _default_run_seconds(config, per_episode)
+                    source = f"modelled: {DEFAULT_TRAIN_STEPS_PER_SECOND:.0f} training steps/s plus the evaluation episodes"
+            total += len(runs) * run_seconds
+            lines.append(f"  {method} on {setting}: {len(runs)} run(s) x ~{_hours(run_seconds)} ({source}; "
+                         f"{config.timesteps / run_seconds:.1f} env steps/s) = {_hours(len(runs) * run_seconds)} "
+                         "of one core")
     builtins = [t for t in todo if t.seed is None]
     if builtins:
         seconds = len(builtins) * config.eval_episodes * per_episode
@@ -209,7 +243,7 @@ def run_study(config: StudyConfig, out: Path, *, command: Sequence[str], address
 
 
 def _print_estimate(out: Path, config: StudyConfig, todo: list[Task], cpus: int) -> None:
-    print("cost estimate (runs x steps / steps/s, then shared over the CPUs):")
+    print("cost estimate (runs x time per run, then shared over the CPUs):")
     for line in estimate(out, config, todo, cpus):
         print(line)
 

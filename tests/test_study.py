@@ -305,3 +305,34 @@ def test_source_commit_is_head_marked_dirty_only_by_uncommitted_source(tmp_path,
     assert source_commit() == head
     (tmp_path / "nav_gym" / "env.py").write_text("x = 2\n")
     assert source_commit() == head + "-dirty"
+
+
+def test_run_time_model_keeps_measured_cells_and_scales_the_rest_by_method_and_setting():
+    from agents.study_run import run_seconds_model
+
+    # Exactly multiplicative walls: sac runs take 100 s on a and 200 s on b, td3 300 s on a.
+    seconds = run_seconds_model({("sac", "a"): [90.0, 100.0, 110.0], ("sac", "b"): [200.0], ("td3", "a"): [300.0]})
+    assert seconds("sac", "a") == 100.0 and seconds("td3", "a") == 300.0  # measured: their median
+    assert seconds("td3", "b") == pytest.approx(600.0)  # td3's 3x of sac, b's 2x of a
+    assert seconds("sac", "c") == pytest.approx(100.0 * 2 ** 0.5)  # no run on c: the median setting factor
+    assert seconds("ppo", "a") is None
+
+
+def test_estimate_prints_one_line_per_method_and_setting_from_the_finished_runs(tmp_path):
+    from agents.study_run import estimate
+
+    config = StudyConfig(**{**TINY, "settings": ("sparse", "cluttered"), "methods": ("residual_sac", "pure_sac"),
+                            "timesteps": 3600})
+    walls = {"sparse/residual_sac/seed0": 60.0, "cluttered/residual_sac/seed0": 120.0, "sparse/pure_sac/seed0": 1800.0}
+    tasks = plan(config)
+    for task in tasks:
+        if task.label in walls:
+            (tmp_path / task.directory).mkdir(parents=True)
+            (tmp_path / task.directory / "result.json").write_text(
+                json.dumps({"spec": task.spec, "wall": walls[task.label], "episodes": 2}))
+    todo = [t for t in tasks if t.label not in walls]
+    assert [t.label for t in todo] == ["cluttered/pure_sac/seed0"]
+    lines = estimate(tmp_path, config, todo, cpus=2)  # pure SAC is 30x residual SAC, cluttered 2x sparse
+    assert lines == ["  pure_sac on cluttered: 1 run(s) x ~60 min (fitted on the finished runs; 1.0 env steps/s) "
+                     "= 60 min of one core",
+                     "  total 60 min of compute on 2 CPU(s): ~30 min wall, 0.2 session(s) of 3 h"]
