@@ -22,8 +22,7 @@ from nav_gym import evaluation
 from nav_gym.eval_output import read_records
 from nav_gym.evaluation import SetupError, default_out_dir, evaluate, make_env
 from nav_gym.progress import LINES, Progress
-
-REPO = Path(__file__).resolve().parents[1]
+from subprocess_env import REPO, default_sigint, python_env
 SHORT = {"max_episode_steps": 8}
 PLAYED: list[int] = []
 
@@ -43,13 +42,6 @@ def counting_policy(env):
     return CountingPolicy(env.action_space.shape[0])
 
 
-def _env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
-    env["PYTHONWARNINGS"] = "ignore"
-    return env
-
-
 def _rows(path: Path) -> list[dict[str, str]]:
     with path.open(newline="") as handle:
         return list(csv.DictReader(handle))
@@ -61,8 +53,8 @@ def test_a_stopped_evaluation_keeps_its_episodes_and_the_same_command_resumes(tm
     out = tmp_path / "eval"
     argv = [sys.executable, "-m", "nav_gym.cli", "evaluate", "--episodes", "40", "--env", "max_episode_steps=30",
             "--workers", "2", "--no-video", "--no-plots", "--out", str(out)]
-    process = subprocess.Popen(argv, cwd=tmp_path, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                               text=True, start_new_session=True)
+    process = subprocess.Popen(argv, cwd=tmp_path, env=python_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True, start_new_session=True, preexec_fn=default_sigint)
     try:
         deadline = time.monotonic() + 180
         while not ((out / "episodes.csv").exists() and len(_rows(out / "episodes.csv")) >= 3):
@@ -85,7 +77,7 @@ def test_a_stopped_evaluation_keeps_its_episodes_and_the_same_command_resumes(tm
     config = json.loads((out / "config.json").read_text())
     assert config["complete"] is False and config["episodes_done"] == len(kept)
 
-    result = subprocess.run(argv + ["--quiet"], cwd=tmp_path, env=_env(), capture_output=True, text=True,
+    result = subprocess.run(argv + ["--quiet"], cwd=tmp_path, env=python_env(), capture_output=True, text=True,
                             timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
     records = read_records(out / "episodes.csv")
@@ -150,7 +142,7 @@ def test_the_cli_lists_only_this_runs_files(tmp_path):
     (out / "stale.png").write_text("not ours")
     result = subprocess.run([sys.executable, "-m", "nav_gym.cli", "evaluate", "--episodes", "1", "--quiet",
                              "--env", "max_episode_steps=5", "--no-video", "--no-plots", "--out", str(out)],
-                            cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=300)
+                            cwd=tmp_path, env=python_env(), capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "episodes.csv" in result.stdout and "stale.png" not in result.stdout
 
@@ -229,7 +221,7 @@ def test_nav_gym_never_imports_baselines_or_agents():
             "nav_gym.cli.commands(); "
             "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('baselines', 'agents')); "
             "print(bad); sys.exit(1 if bad else 0)")
-    result = subprocess.run([sys.executable, "-c", code], env=_env(), capture_output=True, text=True, timeout=120)
+    result = subprocess.run([sys.executable, "-c", code], env=python_env(), capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stdout + result.stderr
 
 

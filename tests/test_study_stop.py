@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.subprocess_env import REPO, python_env
+from subprocess_env import default_sigint, python_env
 
 pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads the process tree from /proc")
 
@@ -60,15 +60,11 @@ def _alive(pids: set[int]) -> set[int]:
 def test_a_signal_stops_the_study_logs_it_and_leaves_no_ray_process(tmp_path, signum):
     out = tmp_path / "study"
     # One run long enough to be under way when the signal comes.
-    # The command as a shell runs it, with SIGINT at its default even if this test's process ignores it
-    # (as under nohup ... &), since a process that inherits an ignored SIGINT rightly keeps ignoring it.
-    launcher = ("import runpy, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
-                "sys.argv[0] = 'nav-gym-compare'; runpy.run_module('agents.study_cli', run_name='__main__')")
-    argv = [sys.executable, "-c", launcher, "--settings", "sparse", "--methods", "residual_sac",
+    argv = [sys.executable, "-m", "agents.study_cli", "--settings", "sparse", "--methods", "residual_sac",
             "--seeds", "0", "--timesteps", "100000", "--eval-episodes", "1", "--curve-episodes", "1",
             "--max-episode-steps", "10", "--no-video", "--cpus", "1", "--out", str(out)]
     driver = subprocess.Popen(argv, cwd=tmp_path, env=python_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                              text=True, start_new_session=True)
+                              text=True, start_new_session=True, preexec_fn=default_sigint)
     try:
         deadline = time.monotonic() + 180
         while not any(_command(p).startswith("ray::execute") for p in _descendants(driver.pid)):

@@ -20,7 +20,7 @@ import pytest
 
 import nav_gym
 from agents.loading import load_trained_policy, run_files
-from subprocess_env import REPO, python_env
+from subprocess_env import REPO, default_sigint, python_env
 
 N = 7
 EPISODE_STEPS = 20
@@ -171,7 +171,7 @@ def test_ctrl_c_saves_a_loadable_checkpoint(tmp_path):
     process = subprocess.Popen(
         [sys.executable, str(REPO / "train.py"), "--total-timesteps", "100000", "--n-envs", "2", "--eval-freq", "0",
          "--out-dir", str(out), *TINY], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        env=python_env(), cwd=REPO, start_new_session=True)
+        env=python_env(), cwd=REPO, start_new_session=True, preexec_fn=default_sigint)
     try:
         deadline = time.monotonic() + 120
         while not list((out / "tb").rglob("events.out.tfevents.*")) and time.monotonic() < deadline:

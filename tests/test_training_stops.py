@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from subprocess_env import REPO, python_env
+from subprocess_env import REPO, default_sigint, python_env
 
 EPISODE_STEPS = 20
 TINY = ["--max-episode-steps", str(EPISODE_STEPS), "--net-arch", "32", "32", "--batch-size", "32",
@@ -44,7 +44,7 @@ class _Training:
     def __init__(self, *argv: str) -> None:
         self.process = subprocess.Popen([sys.executable, str(REPO / "train.py"), *argv], stdout=subprocess.PIPE,
                                         stderr=subprocess.PIPE, text=True, env=python_env(), cwd=REPO,
-                                        start_new_session=True)
+                                        start_new_session=True, preexec_fn=default_sigint)
         self.err: list[str] = []
         self.out: list[str] = []
         self._threads = [threading.Thread(target=self._read, args=(self.process.stderr, self.err), daemon=True),
