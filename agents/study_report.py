@@ -15,6 +15,7 @@ stays there until the end of the budget ("never within budget" otherwise).
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import datetime
 import json
@@ -253,9 +254,7 @@ def write_report(out: Path, config: StudyConfig, command: Sequence[str], failure
     table = _table(summary_records, line, wall, compute)
     table += "\nBar (" + BAR_SETTING + "): " + ("reached." if not failed else "not reached; failed checks: " + "; ".join(
         f"{name} ({checks[name]['detail']})" for name in failed) + ".") + "\n"
-    counts: dict[str, int] = {}
-    for commit in commits.values():
-        counts[commit[:12] if commit else "not recorded"] = counts.get(commit[:12] if commit else "not recorded", 0) + 1
+    counts = collections.Counter(commit[:12] if commit else "not recorded" for commit in commits.values())
     table += "\nCode the tasks ran at (git commit: tasks): " + ", ".join(f"{c}: {n}" for c, n in counts.items()) + ".\n"
     if missing:
         table += f"\nMissing ({len(missing)} task(s) not finished): {', '.join(missing)}.\n"
