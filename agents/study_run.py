@@ -8,6 +8,7 @@ is missing (an interrupted run starts over: runs are short enough to fit a sessi
 from __future__ import annotations
 
 import csv
+import dataclasses
 import datetime
 import json
 import math
@@ -19,7 +20,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from agents.study import METHODS, StudyConfig, Task, env_kwargs, is_done, plan, read_json, write_json_atomic
+from agents.study import (METHODS, StudyConfig, Task, comparable, env_kwargs, is_done, plan, read_json,
+                          write_json_atomic)
 from agents.signals import interrupt_on_stop_signals
 from agents.study_tasks import KEPT_RUN_FILES, commit, execute
 from nav_gym.suites import SETTINGS
@@ -104,14 +106,18 @@ def estimate(out: Path, config: StudyConfig, todo: Sequence[Task], cpus: int) ->
     """Returns the lines of the cost estimate of `todo`: one per method and setting, evaluations, wall.
 
     A learned task's time is its whole wall (the 1-step run, training, the curve's and the held-out
-    episodes), from this study's finished runs (:func:`run_seconds_model`); a method without any is
-    scaled from the same algorithm's, else modelled from DEFAULT_TRAIN_STEPS_PER_SECOND.
+    episodes), from every finished run in `out` with this study's budget, planned or not
+    (:func:`run_seconds_model`); a method without any is scaled from the same algorithm's, else
+    modelled from DEFAULT_TRAIN_STEPS_PER_SECOND.
     """
     walls: dict[tuple[str, str], list[float]] = {}
     episode_seconds: list[float] = []
-    for task in plan(config):
+    # Evidence is every finished task of this study's folder, not only the planned methods and settings:
+    # `--methods pure_sac` still learns from residual SAC's runs how much longer a shelf run takes.
+    everything = dataclasses.replace(config, methods=tuple(METHODS), settings=tuple(SETTINGS))
+    for task in plan(everything):
         result = read_json(out / task.directory / "result.json")
-        if result is None:
+        if result is None or comparable(result.get("spec")) != comparable(task.spec):
             continue
         if task.seed is not None:
             walls.setdefault((task.method, task.setting), []).append(result["wall"])

@@ -5,6 +5,7 @@ Ray tests share one local instance of 2 CPUs (shut down after the module) and ti
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from pathlib import Path
@@ -336,3 +337,12 @@ def test_estimate_prints_one_line_per_method_and_setting_from_the_finished_runs(
     assert lines == ["  pure_sac on cluttered: 1 run(s) x ~60 min (fitted on the finished runs; 1.0 env steps/s) "
                      "= 60 min of one core",
                      "  total 60 min of compute on 2 CPU(s): ~30 min wall, 0.2 session(s) of 3 h"]
+    # A study restricted to pure SAC on cluttered still scales by residual SAC's runs, which it does not plan.
+    only = dataclasses.replace(config, methods=("pure_sac",), settings=("cluttered",))
+    assert estimate(tmp_path, only, todo, cpus=2) == lines
+    # A finished run of another budget is not evidence of this one's cost.
+    other = dataclasses.replace(config, timesteps=7200)
+    slow = next(t for t in plan(other) if t.label == "cluttered/residual_sac/seed0")
+    (tmp_path / slow.directory / "result.json").write_text(json.dumps({"spec": slow.spec, "wall": 1e6, "episodes": 2}))
+    assert estimate(tmp_path, only, todo, cpus=2)[0] == ("  pure_sac on cluttered: 1 run(s) x ~30 min (fitted on the "
+                                                         "finished runs; 2.0 env steps/s) = 30 min of one core")
