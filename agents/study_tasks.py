@@ -26,7 +26,7 @@ from typing import Any
 
 from agents import study_adapter
 
-__all__ = ["execute", "commit", "curve_rows", "KEPT_RUN_FILES"]
+__all__ = ["execute", "commit", "curve_rows", "remove_orphaned_work_folders", "KEPT_RUN_FILES", "WORK_PREFIX"]
 
 KEPT_RUN_FILES = ("model.zip", "vecnormalize.pkl", "config.json")
 """Files of train.py's run directory that a study keeps (no replay buffer, no checkpoints, no best model)."""
@@ -110,16 +110,50 @@ def _video(spec: dict[str, Any], model_files: dict[str, bytes] | None, work: Pat
                                             "frames": len(frames)}
 
 
+WORK_PREFIX = "nav_gym_study_"
+"""A task's temporary folder is ``<tempdir>/nav_gym_study_<pid>_<random>``, `pid` its worker's."""
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process: alive
+        return True
+    return True
+
+
+def remove_orphaned_work_folders(tempdir: Path) -> list[Path]:
+    """Removes the temporary folders of tasks whose worker process no longer exists; returns them.
+
+    A task cancelled with ``ray.cancel(force=True)`` (a stopped study) dies without its
+    ``finally``, so its folder is left on the node it ran on; the next task on that node clears
+    it. A folder whose worker still runs, or whose name holds no pid, is kept.
+    """
+    removed = []
+    for folder in tempdir.glob(WORK_PREFIX + "*_*"):
+        pid = folder.name[len(WORK_PREFIX):].split("_", 1)[0]
+        if folder.is_dir() and pid.isdigit() and not _pid_alive(int(pid)):
+            shutil.rmtree(folder, ignore_errors=True)
+            removed.append(folder)
+    return removed
+
+
 def execute(label: str, directory: str, spec: dict[str, Any], model_files: dict[str, bytes] | None = None
             ) -> dict[str, bytes]:
     """Runs one task in a temporary folder; returns the files it keeps, ``result.json`` included.
+
+    The folder is removed when the task ends, and before it starts so are those of killed tasks
+    (:func:`remove_orphaned_work_folders`).
 
     `spec["kind"]` is "train" (train, then evaluate), "evaluate" (a built-in policy) or "video"
     (render one episode; a learned policy's files in `model_files`). Exceptions propagate: the
     scheduler reports and retries.
     """
     start = time.perf_counter()
-    work = Path(tempfile.mkdtemp(prefix="nav_gym_study_"))
+    remove_orphaned_work_folders(Path(tempfile.gettempdir()))
+    work = Path(tempfile.mkdtemp(prefix=f"{WORK_PREFIX}{os.getpid()}_"))
     try:
         if spec["kind"] == "train":
             files, facts = _train(spec, directory, work)

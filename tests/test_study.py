@@ -16,7 +16,7 @@ import pytest
 from agents.study import METHODS, StudyConfig, Task, is_done, plan
 from agents.study_report import (NO_REFERENCE_SUCCESS, go_no_go, source_commit, steps_to_reach,
                                  steps_to_reach_reference)
-from agents.study_tasks import commit, curve_rows
+from agents.study_tasks import WORK_PREFIX, commit, curve_rows, execute
 from nav_gym.evaluation import DEFAULT_SEED
 from nav_gym.statistics import wilson_interval
 
@@ -88,6 +88,26 @@ def test_commit_lands_a_task_at_once_and_never_overwrites_results(tmp_path):
     assert not any((tmp_path / ".staging").iterdir())
     with pytest.raises(RuntimeError, match="already holds results"):
         commit(tmp_path, "runs/sparse/reference", {"result.json": b"{}\n"})
+
+
+def test_a_task_clears_the_work_folders_of_killed_workers_and_keeps_live_ones(tmp_path, monkeypatch):
+    import subprocess
+    import sys
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # gettempdir() and mkdtemp() use it
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()  # reaped: its pid names no process
+    orphan = tmp_path / f"{WORK_PREFIX}{gone.pid}_abc"
+    (orphan / "run").mkdir(parents=True)
+    live = tmp_path / f"{WORK_PREFIX}{os.getpid()}_def"
+    live.mkdir()
+    unnamed = tmp_path / f"{WORK_PREFIX}xyz_ghi"
+    unnamed.mkdir()
+    with pytest.raises(ValueError, match=r"spec\['kind'\] must be train, evaluate or video"):
+        execute("x", "runs/x", {"kind": "nonsense"})
+    # The killed worker's folder is gone, the live one and one without a pid stay, the task's own is removed.
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([live.name, unnamed.name])
 
 
 def test_a_folder_with_another_specs_results_is_refused(tmp_path):
