@@ -29,6 +29,7 @@ import numpy as np
 import pandas as pd
 
 from agents.study import METHODS, StudyConfig, plan, read_json, write_json_atomic
+from agents.study_videos import video_status
 from nav_gym.suites import SETTINGS
 
 __all__ = ["write_report", "load_records", "pooled_rows", "go_no_go", "steps_to_reach", "steps_to_reach_reference",
@@ -161,7 +162,7 @@ def task_commits(out: Path, config: StudyConfig) -> dict[str, str | None]:
 
 
 def study_walls(out: Path) -> tuple[float, float]:
-    """Returns (wall time of every invocation so far, compute time of every finished task) in seconds.
+    """Returns (wall time of every invocation so far, compute time of every finished task and model restore) in seconds.
 
     An invocation's wall is what its "end" or "interrupted" event says; one that was killed (the end
     of a session) logged neither, and counts from its "start" to the last event it logged.
@@ -184,7 +185,7 @@ def study_walls(out: Path) -> tuple[float, float]:
         if event["event"] in ("end", "interrupted"):
             wall += event["wall"]
             started = last = None
-        elif event["event"] == "done":
+        elif event["event"] in ("done", "restored"):  # a task, or a rerun that restored a model for a video
             compute += event["wall"]
     return wall + close(), compute
 
@@ -250,12 +251,19 @@ def write_report(out: Path, config: StudyConfig, command: Sequence[str], failure
         "missing_tasks": missing, "failed_tasks": [{k: f[k] for k in ("label", "attempt", "error")} for f in failures],
         "task_commits": commits,
     }
+    summary["videos"], summary["missing_videos"] = video_status(out, config)
     write_json_atomic(summary, out / "summary.json")
     table = _table(summary_records, line, wall, compute)
     table += "\nBar (" + BAR_SETTING + "): " + ("reached." if not failed else "not reached; failed checks: " + "; ".join(
         f"{name} ({checks[name]['detail']})" for name in failed) + ".") + "\n"
     counts = collections.Counter(commit[:12] if commit else "not recorded" for commit in commits.values())
     table += "\nCode the tasks ran at (git commit: tasks): " + ", ".join(f"{c}: {n}" for c, n in counts.items()) + ".\n"
+    if summary["videos"]:
+        table += "\nVideos (`videos/`; each setting's methods on the same held-out episode): " + ", ".join(
+            f"[{name}]({video['file']}) (episode {video['episode']}, {video['outcome']})"
+            for name, video in summary["videos"].items()) + ".\n"
+    if summary["missing_videos"]:
+        table += f"\nVideos not rendered: {', '.join(summary['missing_videos'])}.\n"
     if missing:
         table += f"\nMissing ({len(missing)} task(s) not finished): {', '.join(missing)}.\n"
     tmp = out / ".table.md.tmp"

@@ -7,7 +7,6 @@ is missing (an interrupted run starts over: runs are short enough to fit a sessi
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import datetime
 import json
@@ -20,10 +19,10 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from agents.study import (METHODS, StudyConfig, Task, comparable, env_kwargs, is_done, plan, read_json,
-                          write_json_atomic)
+from agents.study import METHODS, StudyConfig, Task, comparable, is_done, plan, read_json
 from agents.signals import interrupt_on_stop_signals
-from agents.study_tasks import KEPT_RUN_FILES, commit, execute
+from agents.study_tasks import commit, execute
+from agents.study_videos import land_video, models_to_restore, restore_model, video_jobs
 from nav_gym.suites import SETTINGS
 
 __all__ = ["run_study", "estimate", "run_seconds_model", "portable_command", "DEFAULT_TRAIN_STEPS_PER_SECOND", "DEFAULT_EVAL_SECONDS_PER_EPISODE"]
@@ -172,42 +171,6 @@ def _git_commit(out: Path, paths: Sequence[Path], message: str) -> None:
         print(f"warning: git commit of {message!r} failed: {error} {detail.decode(errors='replace').strip()}")
 
 
-def _reference_failure(out: Path, setting: str) -> tuple[int, str]:
-    """Returns (held-out episode index, why): the first episode the reference fails, else episode 0."""
-    path = out / "runs" / setting / "reference" / "episodes.csv"
-    if not path.is_file():
-        return 0, "episode 0 (the reference is not evaluated)"
-    with open(path, newline="", encoding="utf-8") as f:
-        for row in csv.DictReader(f):
-            if row["success"] != "True":
-                return int(row["episode"]), f"the first held-out episode the reference fails ({row['outcome']})"
-    return 0, "episode 0 (the reference fails none of its held-out episodes)"
-
-
-def _video_jobs(out: Path, config: StudyConfig, index: dict[str, Any]) -> list[tuple[str, tuple]]:
-    jobs = []
-    for setting in config.settings:
-        episode, why = _reference_failure(out, setting)
-        for method in config.methods:
-            model, files = None, None
-            if METHODS[method].learned:
-                done = [s for s in config.seeds if (out / "runs" / setting / method / f"seed{s}" / "result.json").is_file()]
-                if not done:
-                    continue
-                model = f"runs/{setting}/{method}/seed{done[0]}"
-                files = {name: (out / model / name).read_bytes() for name in KEPT_RUN_FILES
-                         if (out / model / name).is_file()}
-            spec = {"kind": "video", "policy": method if model is None else f"{model}/model.zip",
-                    "scenario": SETTINGS[setting][0], "robot": config.robot, "env_kwargs": env_kwargs(config, setting),
-                    "episode": episode, "reset_seed": config.eval_seed + episode, "chosen": why}
-            name = f"{setting}-{method}"
-            old = index.get(name)
-            if old and old.get("spec") == json.loads(json.dumps(spec)) and (out / old["file"]).is_file():
-                continue
-            jobs.append((name, (name, "videos", spec, files)))
-    return jobs
-
-
 def run_study(config: StudyConfig, out: Path, *, command: Sequence[str], address: str | None = None,
               num_cpus: int | None = None, dry_run: bool = False, attempts: int = 2, git_commit: bool = False) -> int:
     """Runs (or, with `dry_run`, plans and costs) the study in `out`; returns the number of failed tasks.
@@ -230,8 +193,11 @@ def run_study(config: StudyConfig, out: Path, *, command: Sequence[str], address
     print(f"study in {out}: {len(tasks)} task(s), {len(done)} done (skipped), {len(todo)} to run")
     for task in tasks:
         print(f"  {'done ' if task in done else 'to do'} {task.label}")
+    restores = models_to_restore(out, config) if config.video else []
+    for task in restores:
+        print(f"  rerun {task.label}: a video needs its model, which is not on this machine (models stay out of git)")
     if dry_run:
-        _print_estimate(out, config, todo, num_cpus or os.cpu_count() or 1)
+        _print_estimate(out, config, todo + restores, num_cpus or os.cpu_count() or 1)
         return 0
     started = study_ray.connect(address, num_cpus)
     try:
@@ -239,7 +205,7 @@ def run_study(config: StudyConfig, out: Path, *, command: Sequence[str], address
         # leaves the running tasks behind as orphaned workers. Ours raises instead, so that the running tasks
         # are cancelled, the stop is logged and the local Ray instance is shut down (below).
         with interrupt_on_stop_signals():
-            _print_estimate(out, config, todo, study_ray.cluster_cpus())
+            _print_estimate(out, config, todo + restores, study_ray.cluster_cpus())
             return _run(out, config, command, todo, attempts, git_commit)
     finally:
         if started:
@@ -284,28 +250,24 @@ def _run(out: Path, config: StudyConfig, command: list[str], todo: list[Task], a
             _git_commit(out, [out / task.directory, out / "log.jsonl"],
                         f"Study result {label}: {result['successes']}/{result['episodes']} held-out successes")
 
-    index_path = out / "videos" / "index.json"
-    index: dict[str, Any] = read_json(index_path) or {}
+    def on_restored(label: str, files: dict[str, bytes]) -> None:
+        task = next(t for t in restores if t.label == label)
+        restore_model(out, task, files)  # raises if the rerun is not the reported run: a failure, reported
+        print(f"restored the model of {label}: its rerun reproduced the committed held-out episodes", flush=True)
+        _log(out, {"event": "restored", "label": label, "wall": json.loads(files["result.json"])["wall"]})
 
     def on_video(name: str, files: dict[str, bytes]) -> None:
-        (video_name, content), = [(k, v) for k, v in files.items() if k != "result.json"]
-        result = json.loads(files["result.json"])
-        target = out / "videos" / f"{name}{Path(video_name).suffix}"
-        target.parent.mkdir(parents=True, exist_ok=True)
-        tmp = target.with_name(f".{target.name}.tmp")
-        tmp.write_bytes(content)
-        os.replace(tmp, target)
-        index[name] = {"file": str(target.relative_to(out)), "outcome": result["outcome"],
-                       "steps": result["steps"], "spec": result["spec"]}
-        write_json_atomic(index, index_path)
-        print(f"video {target.relative_to(out)}: {result['outcome']} after {result['steps']} steps", flush=True)
+        print(land_video(out, name, files), flush=True)
 
     failures: list[dict[str, Any]] = []
     try:
         jobs = [(t.label, (t.label, t.directory, t.spec)) for t in todo]
         failures += study_ray.schedule(execute, jobs, on_result, on_failure, attempts)
         if config.video:
-            failures += study_ray.schedule(execute, _video_jobs(out, config, index), on_video, on_failure, attempts)
+            restores = models_to_restore(out, config)
+            failures += study_ray.schedule(execute, [(t.label, (t.label, t.directory, t.spec)) for t in restores],
+                                           on_restored, on_failure, attempts)
+            failures += study_ray.schedule(execute, video_jobs(out, config), on_video, on_failure, attempts)
     except KeyboardInterrupt:
         _log(out, {"event": "interrupted", "wall": time.perf_counter() - start})
         raise

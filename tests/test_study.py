@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -212,6 +213,8 @@ def test_two_run_study_lands_its_results_and_a_resume_skips_the_finished_run(ray
     start = json.loads((out / "log.jsonl").read_text().splitlines()[0])
     assert start["event"] == "start" and start["git_commit"] == code
     assert sorted(p.stem for p in (out / "videos").glob("*.mp4")) == ["sparse-reference", "sparse-residual_sac"]
+    assert set(summary["videos"]) == {"sparse-reference", "sparse-residual_sac"} and summary["missing_videos"] == []
+    assert "[sparse-residual_sac](videos/sparse-residual_sac.mp4)" in (out / "table.md").read_text()
     assert (out / "learning_curves_sparse.png").read_bytes()[:4] == b"\x89PNG"
 
     stamp = (run / "model.zip").stat().st_mtime_ns
@@ -223,6 +226,28 @@ def test_two_run_study_lands_its_results_and_a_resume_skips_the_finished_run(ray
     assert "done sparse/reference" in printed and "done sparse/residual_sac/seed0 in" not in printed
     assert (run / "model.zip").stat().st_mtime_ns == stamp and reference.is_file()
     assert "video " not in printed  # the same episode of the same policies: the videos are kept
+
+    # Another machine: results and videos are in git, models are not. A missing video whose model is gone
+    # reruns that run, keeps its model since the rerun reproduces the committed episodes, and renders.
+    policy = zipfile.ZipFile(run / "model.zip").read("policy.pth")
+    (run / "model.zip").unlink()
+    (out / "videos" / "sparse-residual_sac.mp4").unlink()
+    assert run_study(config, out, command=["nav-gym-compare", "--out", "study"]) == 0
+    printed = capsys.readouterr().out
+    assert "rerun sparse/residual_sac/seed0: a video needs its model" in printed
+    assert "restored the model of sparse/residual_sac/seed0" in printed and "video videos/sparse-residual_sac" in printed
+    assert zipfile.ZipFile(run / "model.zip").read("policy.pth") == policy  # training is deterministic under its seed
+    assert "video videos/sparse-reference" not in printed
+    # A rerun that does not reproduce the committed episodes is not the reported run: no model, no video, a failure.
+    (run / "model.zip").unlink()
+    (out / "videos" / "sparse-residual_sac.mp4").unlink()
+    episodes = (run / "episodes.csv").read_text().replace("sparse,kuka_iiwa,0,", "sparse,kuka_iiwa,7,", 1)
+    (run / "episodes.csv").write_text(episodes)
+    assert run_study(config, out, command=["nav-gym-compare", "--out", "study"]) == 1
+    assert "did not reproduce its committed held-out episodes" in capsys.readouterr().out
+    assert not (run / "model.zip").exists() and not (out / "videos" / "sparse-residual_sac.mp4").exists()
+    assert json.loads((out / "summary.json").read_text())["missing_videos"] == ["sparse-residual_sac"]
+    assert "Videos not rendered: sparse-residual_sac." in (out / "table.md").read_text()
 
 
 def test_a_failing_task_is_retried_once_reported_and_the_study_goes_on(ray_two_cpus, tmp_path, capsys):
@@ -295,10 +320,12 @@ def test_study_walls_counts_a_killed_invocation_up_to_its_last_event(tmp_path):
         {"at": "2026-01-01T10:30:00+00:00", "event": "done", "wall": 900.0},  # then killed: no end event
         {"at": "2026-01-01T12:00:00+00:00", "event": "start"},
         {"at": "2026-01-01T12:10:00+00:00", "event": "done", "wall": 300.0},
+        {"at": "2026-01-01T12:12:00+00:00", "event": "failed", "label": "x", "attempt": 1},
+        {"at": "2026-01-01T12:14:00+00:00", "event": "restored", "wall": 100.0},  # a rerun for a video: compute
         {"at": "2026-01-01T12:15:00+00:00", "event": "end", "wall": 1000.0},
     ]
     (tmp_path / "log.jsonl").write_text("".join(json.dumps(e) + "\n" for e in events))
-    assert study_walls(tmp_path) == (30 * 60 + 1000.0, 1800.0)
+    assert study_walls(tmp_path) == (30 * 60 + 1000.0, 1900.0)
 
 
 def test_source_commit_is_head_marked_dirty_only_by_uncommitted_source(tmp_path, monkeypatch):
