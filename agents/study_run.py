@@ -12,6 +12,7 @@ import datetime
 import json
 import math
 import os
+import re
 import shutil
 import statistics
 import time
@@ -58,6 +59,16 @@ def portable_command(command: Sequence[str], root: Path | None = None) -> list[s
             arg = os.path.relpath(path.resolve(), root.resolve())
         portable.append(arg)
     return portable
+
+
+_ABSOLUTE_PATH = re.compile(r"(?<![\w.~])/(?:[^\s'\"/:]+/)*([^\s'\"/:]+)")
+
+
+def portable_failure(failure: dict[str, Any]) -> dict[str, Any]:
+    """Returns a failed attempt as the committed log keeps it: without its traceback, and every absolute
+    path of the error written as ``.../<its last part>``, so that the log holds no path of the machine."""
+    return {**{k: v for k, v in failure.items() if k != "traceback"},
+            "error": _ABSOLUTE_PATH.sub(r".../\1", failure["error"])}
 
 
 def _hours(seconds: float) -> str:
@@ -236,7 +247,9 @@ def _run(out: Path, config: StudyConfig, command: list[str], todo: list[Task], a
     def on_failure(failure: dict[str, Any]) -> None:
         again = "retrying" if failure["retried"] else "giving up"
         print(f"FAILED {failure['label']} (attempt {failure['attempt']}): {failure['error']}; {again}", flush=True)
-        _log(out, {"event": "failed", **failure})
+        if not failure["retried"]:
+            print(failure["traceback"], flush=True)  # the console's, with this machine's paths; not the log's
+        _log(out, {"event": "failed", **portable_failure(failure)})
 
     def on_result(label: str, files: dict[str, bytes]) -> None:
         task = next(t for t in todo if t.label == label)
@@ -275,7 +288,7 @@ def _run(out: Path, config: StudyConfig, command: list[str], todo: list[Task], a
         shutil.rmtree(out / ".staging", ignore_errors=True)
     wall = time.perf_counter() - start
     _log(out, {"event": "end", "wall": wall, "failed": [f["label"] for f in failures]})
-    write_report(out, config, command, failures)
+    write_report(out, config, command, [portable_failure(f) for f in failures])
     if git_commit:
         _git_commit(out, [out], f"Study report ({len(failures)} failed task(s))")
     for failure in failures:

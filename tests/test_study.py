@@ -279,7 +279,19 @@ def test_a_failing_task_is_retried_once_reported_and_the_study_goes_on(ray_two_c
     assert [f["label"] for f in summary["failed_tasks"]] == ["sparse/residual_sac/seed0"]
     assert [r["method"] for r in summary["records"]] == ["reference"]
     assert not (out / "runs" / "sparse" / "residual_sac").exists()
-    assert "FAILED sparse/residual_sac/seed0 (attempt 1)" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "FAILED sparse/residual_sac/seed0 (attempt 1)" in printed and "Traceback" in printed
+    for path in _text_files(out):  # the log and summary keep the error, not the tracebacks with this machine's paths
+        assert "Traceback" not in path.read_text() and str(tmp_path) not in path.read_text(), path
+
+
+def test_a_failure_is_logged_without_its_traceback_and_machine_paths():
+    from agents.study_run import portable_failure
+
+    failure = {"label": "a/b", "attempt": 2, "retried": False, "traceback": "Traceback ... /work/x.py",
+               "error": "SetupError: no saved model at '/tmp/nav_gym_study_1_x/model/model.zip' (see /a/b.txt); 2/3"}
+    assert portable_failure(failure) == {"label": "a/b", "attempt": 2, "retried": False,
+                                         "error": "SetupError: no saved model at '.../model.zip' (see .../b.txt); 2/3"}
 
 
 def test_a_task_that_fails_once_succeeds_on_its_retry(ray_two_cpus, tmp_path):
