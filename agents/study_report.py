@@ -137,10 +137,18 @@ def go_no_go(config: StudyConfig, by: dict[tuple[str, str], dict[str, Any]]) -> 
 
 
 def source_commit() -> str | None:
-    """Returns the git commit of the code that runs (this checkout's HEAD), with ``-dirty`` if its source
-    folders have uncommitted changes, or None outside a git checkout."""
+    """Returns the git commit of the code that runs, with ``-dirty`` if its source folders have
+    uncommitted changes, or None outside a git checkout.
+
+    That is the last commit of HEAD's history that changed the source folders, not HEAD itself: a
+    study run with ``--git-commit`` adds result commits (no code) that exist only in its own clone,
+    and a recorded commit must resolve wherever the results are merged.
+    """
     try:
-        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True, timeout=5)
+        head = subprocess.run(["git", "rev-list", "-1", "HEAD", "--", *SOURCE_FOLDERS], cwd=REPO,
+                              capture_output=True, text=True, timeout=5)
+        if head.returncode != 0 or not head.stdout.strip():
+            head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True, timeout=5)
         if head.returncode != 0 or not head.stdout.strip():
             return None
         status = subprocess.run(["git", "status", "--porcelain", "--", *SOURCE_FOLDERS], cwd=REPO,

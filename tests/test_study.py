@@ -340,7 +340,7 @@ def test_study_walls_counts_a_killed_invocation_up_to_its_last_event(tmp_path):
     assert study_walls(tmp_path) == (30 * 60 + 1000.0, 1900.0)
 
 
-def test_source_commit_is_head_marked_dirty_only_by_uncommitted_source(tmp_path, monkeypatch):
+def test_source_commit_is_the_last_code_commit_marked_dirty_only_by_uncommitted_source(tmp_path, monkeypatch):
     import subprocess
 
     from agents import study_report
@@ -363,8 +363,14 @@ def test_source_commit_is_head_marked_dirty_only_by_uncommitted_source(tmp_path,
     (tmp_path / "results").mkdir()
     (tmp_path / "results" / "new.csv").write_text("1\n")
     assert source_commit() == head
+    git("add", "-A")
+    git("commit", "-q", "-m", "a study result")  # no code: the code's commit is still the first
+    assert source_commit() == head
     (tmp_path / "nav_gym" / "env.py").write_text("x = 2\n")
     assert source_commit() == head + "-dirty"
+    git("commit", "-q", "-am", "code")
+    assert source_commit() == subprocess.run(["git", "rev-parse", "HEAD"], cwd=tmp_path, capture_output=True,
+                                             text=True).stdout.strip() != head
 
 
 def test_run_time_model_keeps_measured_cells_and_scales_the_rest_by_method_and_setting():
