@@ -288,7 +288,7 @@ def test_a_failing_task_is_retried_once_reported_and_the_study_goes_on(ray_two_c
 def test_a_failure_is_logged_without_its_traceback_and_machine_paths():
     from agents.study_run import portable_failure
 
-    failure = {"label": "a/b", "attempt": 2, "retried": False, "traceback": "Traceback ... /work/x.py",
+    failure = {"label": "a/b", "attempt": 2, "retried": False, "traceback": "Traceback ... /srv/x.py",
                "error": "SetupError: no saved model at '/tmp/nav_gym_study_1_x/model/model.zip' (see /a/b.txt); 2/3"}
     assert portable_failure(failure) == {"label": "a/b", "attempt": 2, "retried": False,
                                          "error": "SetupError: no saved model at '.../model.zip' (see .../b.txt); 2/3"}
