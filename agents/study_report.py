@@ -148,8 +148,6 @@ def source_commit() -> str | None:
         head = subprocess.run(["git", "rev-list", "-1", "HEAD", "--", *SOURCE_FOLDERS], cwd=REPO,
                               capture_output=True, text=True, timeout=5)
         if head.returncode != 0 or not head.stdout.strip():
-            head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True, timeout=5)
-        if head.returncode != 0 or not head.stdout.strip():
             return None
         status = subprocess.run(["git", "status", "--porcelain", "--", *SOURCE_FOLDERS], cwd=REPO,
                                 capture_output=True, text=True, timeout=5)

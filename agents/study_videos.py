@@ -13,18 +13,18 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 from pathlib import Path
 from typing import Any
 
+from agents.checkpoints import atomic_write
 from agents.study import METHODS, StudyConfig, Task, env_kwargs, plan, read_json, write_json_atomic
 from agents.study_tasks import KEPT_RUN_FILES
 from nav_gym.suites import SETTINGS
 
 __all__ = ["reference_failure", "video_jobs", "models_to_restore", "restore_model", "land_video", "video_status", "MODEL_FILES"]
 
-MODEL_FILES = ("model.zip", "vecnormalize.pkl")
-"""The files of a run that git does not hold (.gitignore) and a video needs; config.json is committed."""
+MODEL_FILES = tuple(name for name in KEPT_RUN_FILES if name != "config.json")
+"""The kept files of a run that git does not hold (.gitignore) and a video needs; config.json is committed."""
 
 
 def reference_failure(out: Path, setting: str) -> tuple[int, str]:
@@ -97,9 +97,7 @@ def restore_model(out: Path, task: Task, files: dict[str, bytes]) -> None:
                            f"{successes(committed)}): its model is not the reported one, so it is not kept")
     for name in MODEL_FILES:
         if name in files:
-            tmp = folder / f".{name}.tmp"
-            tmp.write_bytes(files[name])
-            os.replace(tmp, folder / name)
+            atomic_write(str(folder / name), lambda tmp, content=files[name]: Path(tmp).write_bytes(content))
 
 
 def video_jobs(out: Path, config: StudyConfig) -> list[tuple[str, tuple]]:
@@ -137,10 +135,7 @@ def land_video(out: Path, name: str, files: dict[str, bytes]) -> str:
     (video_name, content), = [(k, v) for k, v in files.items() if k != "result.json"]
     result = json.loads(files["result.json"])
     target = out / "videos" / f"{name}{Path(video_name).suffix}"
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.with_name(f".{target.name}.tmp")
-    tmp.write_bytes(content)
-    os.replace(tmp, target)
+    atomic_write(str(target), lambda tmp: Path(tmp).write_bytes(content))
     index = _read_index(out)
     index[name] = {"file": str(target.relative_to(out)), "outcome": result["outcome"],
                    "steps": result["steps"], "spec": result["spec"]}
