@@ -166,12 +166,16 @@ class EvaluationOutput:
         return {(r["scenario"], r["episode"]) for r in self.done}
 
     def append(self, record: Mapping[str, Any]) -> None:
-        """Appends one finished episode to episodes.csv and flushes it to disk."""
+        """Appends one finished episode to episodes.csv and flushes it to disk.
+
+        The record is kept in memory first: an interrupt (Ctrl-C) that lands during the write still
+        finds it when the partial output is rewritten from memory (:meth:`sort_records`).
+        """
+        self.done.append({key: record[key] for key in RECORD_KEYS})
         with self._csv.open("a", newline="", encoding="utf-8") as handle:
             csv.writer(handle).writerow([_cell(record[key]) for key in RECORD_KEYS])
             handle.flush()
             os.fsync(handle.fileno())
-        self.done.append({key: record[key] for key in RECORD_KEYS})
 
     def _rewrite_csv(self, records: Sequence[Mapping[str, Any]]) -> None:
         tmp = self._csv.with_name(f".episodes.csv.tmp-{os.getpid()}")

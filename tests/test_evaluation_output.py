@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from nav_gym import evaluation
-from nav_gym.eval_output import read_records
+from nav_gym.eval_output import EvaluationOutput, read_records
 from nav_gym.evaluation import SetupError, default_out_dir, evaluate, make_env
 from nav_gym.progress import LINES, Progress
 from subprocess_env import REPO, default_sigint, python_env
@@ -108,6 +108,24 @@ def test_episodes_are_appended_as_they_finish(tmp_path):
     evaluate(watching_policy, "empty", episodes=3, env_kwargs=SHORT, out_dir=out, video=False, plots=False,
              progress=False)
     assert seen == [0, 1, 2]  # episode k starts with the k episodes before it on disk
+
+
+def test_an_interrupt_during_an_append_keeps_the_episode(tmp_path, monkeypatch):
+    # Ctrl-C between the row reaching the file and the fsync: the partial rewrite must still hold it.
+    evaluate(counting_policy, "empty", episodes=1, env_kwargs=SHORT, out_dir=tmp_path / "src", video=False,
+             plots=False, progress=False)
+    records = read_records(tmp_path / "src" / "episodes.csv")
+    output = EvaluationOutput.open(tmp_path / "eval", {"a": 1})
+
+    def interrupted(fd):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(os, "fsync", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        output.append(records[0])
+    monkeypatch.undo()
+    kept = output.sort_records([(records[0]["scenario"], records[0]["episode"])])
+    assert kept == records[:1] and read_records(tmp_path / "eval" / "episodes.csv") == records[:1]
 
 
 # ------------------------------------------------------------------------------------- the output folder
