@@ -49,6 +49,9 @@ class Compare:
     """Print the plan and its cost estimate; run nothing."""
     git_commit: bool = False
     """Commit each task's results to git as it lands (models and logs stay out: .gitignore)."""
+    replace_unreproduced: bool = False
+    """A finished run whose model a video needs is rerun; if the rerun does not reproduce its held-out
+    episodes, replace the run with it (its result.json keeps the replaced figures) instead of failing."""
 
     def run(self, process: bool = False) -> int:
         """Runs (or with --dry-run plans) the study; returns 0, or 1 if some task failed twice."""
@@ -59,7 +62,7 @@ class Compare:
                 raise ValueError(f"--cpus must be an integer >= 1, got {self.cpus}")
             failed = run_study(self.study, self.out, command=["nav-gym", "compare", *self.argv()],
                                address=self.address, num_cpus=self.cpus, dry_run=self.dry_run,
-                               git_commit=self.git_commit)
+                               git_commit=self.git_commit, replace_unreproduced=self.replace_unreproduced)
         except ValueError as error:
             raise CommandError(str(error)) from None
         except KeyboardInterrupt as stop:

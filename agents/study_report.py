@@ -29,7 +29,7 @@ import numpy as np
 import pandas as pd
 
 from agents.study import METHODS, StudyConfig, plan, read_json, write_json_atomic
-from agents.study_videos import video_status
+from agents.study_videos import replaced_runs, video_status
 from nav_gym.suites import SETTINGS
 
 __all__ = ["write_report", "load_records", "pooled_rows", "go_no_go", "steps_to_reach", "steps_to_reach_reference",
@@ -191,7 +191,7 @@ def study_walls(out: Path) -> tuple[float, float]:
         if event["event"] in ("end", "interrupted"):
             wall += event["wall"]
             started = last = None
-        elif event["event"] in ("done", "restored"):  # a task, or a rerun that restored a model for a video
+        elif event["event"] in ("done", "restored", "replaced"):  # a task, or a rerun for a video's model
             compute += event["wall"]
     return wall + close(), compute
 
@@ -258,6 +258,7 @@ def write_report(out: Path, config: StudyConfig, command: Sequence[str], failure
         "task_commits": commits,
     }
     summary["videos"], summary["missing_videos"] = video_status(out, config)
+    summary["replaced_runs"] = replaced_runs(out, config)
     write_json_atomic(summary, out / "summary.json")
     table = _table(summary_records, line, wall, compute)
     table += "\nBar (" + BAR_SETTING + "): " + ("reached." if not failed else "not reached; failed checks: " + "; ".join(
@@ -268,6 +269,12 @@ def write_report(out: Path, config: StudyConfig, command: Sequence[str], failure
         table += "\nVideos (`videos/`; each setting's methods on the same held-out episode): " + ", ".join(
             f"[{name}]({video['file']}) (episode {video['episode']}, {video['outcome']})"
             for name, video in summary["videos"].items()) + ".\n"
+    if summary["replaced_runs"]:
+        table += ("\nRuns replaced by a rerun (their model was gone and a rerun did not reproduce them; "
+                  "the table reports the rerun): " + "; ".join(
+                      f"{label} {r['successes_now']}/{r['episodes']} successes, {r['collisions_now']} collisions "
+                      f"(was {r['successes']}/{r['episodes']}, {r['collisions']}, at {str(r['git_commit'])[:12]})"
+                      for label, r in summary["replaced_runs"].items()) + ".\n")
     if summary["missing_videos"]:
         table += f"\nVideos not rendered: {', '.join(summary['missing_videos'])}.\n"
     if missing:

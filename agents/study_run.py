@@ -23,7 +23,7 @@ from typing import Any
 from agents.study import METHODS, StudyConfig, Task, comparable, is_done, plan, read_json
 from agents.signals import interrupt_on_stop_signals
 from agents.study_tasks import commit, execute
-from agents.study_videos import land_video, models_to_restore, restore_model, video_jobs
+from agents.study_videos import NotReproduced, land_video, models_to_restore, replace_run, restore_model, video_jobs
 from nav_gym.suites import SETTINGS
 
 __all__ = ["run_study", "estimate", "run_seconds_model", "portable_command", "DEFAULT_TRAIN_STEPS_PER_SECOND", "DEFAULT_EVAL_SECONDS_PER_EPISODE"]
@@ -183,11 +183,13 @@ def _git_commit(out: Path, paths: Sequence[Path], message: str) -> None:
 
 
 def run_study(config: StudyConfig, out: Path, *, command: Sequence[str], address: str | None = None,
-              num_cpus: int | None = None, dry_run: bool = False, attempts: int = 2, git_commit: bool = False) -> int:
+              num_cpus: int | None = None, dry_run: bool = False, attempts: int = 2, git_commit: bool = False,
+              replace_unreproduced: bool = False) -> int:
     """Runs (or, with `dry_run`, plans and costs) the study in `out`; returns the number of failed tasks.
 
     With `git_commit`, every task that lands is committed at once (its folder and log.jsonl), and
-    the report at the end.
+    the report at the end. A run whose model a video needs is rerun (:mod:`agents.study_videos`);
+    with `replace_unreproduced` a rerun that does not reproduce it replaces it, else it is a failure.
 
     Raises ValueError if `out` holds a finished task of a different study (see agents.study.is_done).
     """
@@ -206,7 +208,8 @@ def run_study(config: StudyConfig, out: Path, *, command: Sequence[str], address
         print(f"  {'done ' if task in done else 'to do'} {task.label}")
     restores = models_to_restore(out, config) if config.video else []
     for task in restores:
-        print(f"  rerun {task.label}: a video needs its model, which is not on this machine (models stay out of git)")
+        print(f"  rerun {task.label}: a video needs its model, which is not on this machine (models stay out of git); "
+              + ("a rerun that differs replaces it" if replace_unreproduced else "a rerun that differs is a failure"))
     if dry_run:
         _print_estimate(out, config, todo + restores, num_cpus or os.cpu_count() or 1)
         return 0
@@ -217,7 +220,7 @@ def run_study(config: StudyConfig, out: Path, *, command: Sequence[str], address
         # are cancelled, the stop is logged and the local Ray instance is shut down (below).
         with interrupt_on_stop_signals():
             _print_estimate(out, config, todo + restores, study_ray.cluster_cpus())
-            return _run(out, config, command, todo, attempts, git_commit)
+            return _run(out, config, command, todo, attempts, git_commit, replace_unreproduced)
     finally:
         if started:
             import ray
@@ -232,7 +235,7 @@ def _print_estimate(out: Path, config: StudyConfig, todo: list[Task], cpus: int)
 
 
 def _run(out: Path, config: StudyConfig, command: list[str], todo: list[Task], attempts: int,
-         git_commit: bool) -> int:
+         git_commit: bool, replace_unreproduced: bool) -> int:
     """Schedules `todo` (then the videos) on the connected Ray cluster, reports; returns the failed tasks."""
     from agents import study_ray
     from agents.study_report import source_commit, write_report
@@ -251,10 +254,13 @@ def _run(out: Path, config: StudyConfig, command: list[str], todo: list[Task], a
             print(failure["traceback"], flush=True)  # the console's, with this machine's paths; not the log's
         _log(out, {"event": "failed", **portable_failure(failure)})
 
+    def with_commit(files: dict[str, bytes]) -> tuple[dict[str, bytes], dict[str, Any]]:
+        result = {**json.loads(files["result.json"]), "git_commit": code}  # the driver's: workers may lack git
+        return {**files, "result.json": (json.dumps(result, indent=2, allow_nan=False) + "\n").encode()}, result
+
     def on_result(label: str, files: dict[str, bytes]) -> None:
         task = next(t for t in todo if t.label == label)
-        result = {**json.loads(files["result.json"]), "git_commit": code}  # the driver's: workers may lack git
-        files = {**files, "result.json": (json.dumps(result, indent=2, allow_nan=False) + "\n").encode()}
+        files, result = with_commit(files)
         commit(out, task.directory, files)
         print(f"done {label} in {_hours(result['wall'])}: {result['successes']}/{result['episodes']} successes, "
               f"{result['collisions']} collisions", flush=True)
@@ -265,7 +271,24 @@ def _run(out: Path, config: StudyConfig, command: list[str], todo: list[Task], a
 
     def on_restored(label: str, files: dict[str, bytes]) -> None:
         task = next(t for t in restores if t.label == label)
-        restore_model(out, task, files)  # raises if the rerun is not the reported run: a failure, reported
+        try:
+            restore_model(out, task, files)  # raises if the rerun is not the reported run
+        except NotReproduced as error:
+            if not replace_unreproduced:
+                raise  # a failure, reported
+            files, _ = with_commit(files)
+            result = replace_run(out, task, files, str(error))
+            old = result["replaces"]
+            print(f"replaced {label} by its rerun: {result['successes']}/{result['episodes']} successes, "
+                  f"{result['collisions']} collisions (the replaced run: {old['successes']}/{old['episodes']}, "
+                  f"{old['collisions']})", flush=True)
+            _log(out, {"event": "replaced", "label": label, "wall": result["wall"],
+                       "successes": result["successes"], "replaced_successes": old["successes"]})
+            if git_commit:
+                _git_commit(out, [out / task.directory, out / "log.jsonl"],
+                            f"Study rerun {label} replaces a run it did not reproduce: {result['successes']}/"
+                            f"{result['episodes']} held-out successes (was {old['successes']}/{old['episodes']})")
+            return
         print(f"restored the model of {label}: its rerun reproduced the committed held-out episodes", flush=True)
         _log(out, {"event": "restored", "label": label, "wall": json.loads(files["result.json"])["wall"]})
 

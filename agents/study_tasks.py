@@ -171,14 +171,16 @@ def execute(label: str, directory: str, spec: dict[str, Any], model_files: dict[
     return files
 
 
-def commit(out: Path, directory: str, files: dict[str, bytes]) -> Path:
+def commit(out: Path, directory: str, files: dict[str, bytes], replace: bool = False) -> Path:
     """Writes `files` into a staging folder of `out`, then renames it onto ``out / directory`` at once.
 
     A folder already there without a result.json (not written by a commit) is replaced; one with
-    a result.json is never overwritten (RuntimeError).
+    a result.json is overwritten only with `replace` (else RuntimeError). Replacing moves the old
+    folder into the staging area first: a crash between the two renames leaves no folder, so the
+    task counts as not done (its old results are still in git).
     """
     target = out / directory
-    if (target / "result.json").exists():
+    if (target / "result.json").exists() and not replace:
         raise RuntimeError(f"{target} already holds results; not overwriting them")
     staging = out / ".staging" / uuid.uuid4().hex
     staging.mkdir(parents=True)
@@ -187,6 +189,8 @@ def commit(out: Path, directory: str, files: dict[str, bytes]) -> Path:
         (staging / name).write_bytes(content)
     target.parent.mkdir(parents=True, exist_ok=True)
     if target.exists():
-        shutil.rmtree(target)
+        old = out / ".staging" / f"{uuid.uuid4().hex}-replaced"
+        os.rename(target, old)
+        shutil.rmtree(old)
     os.rename(staging, target)
     return target

@@ -7,6 +7,13 @@ model: such a model is *restored* by running the same task again and keeping its
 the rerun reproduces the committed held-out episodes byte for byte (training is deterministic
 under its seed on one machine, ``tests/test_study.py``); a rerun that differs is reported as a
 failure and that video is not rendered, so a video always shows the policy the table reports.
+
+A rerun that differs is still a whole run of the same task (same budget, seed and settings, on
+the code that runs now). With ``nav-gym compare --replace-unreproduced`` it *replaces* the run it
+could not reproduce (:func:`replace_run`): the table then reports the rerun, whose model the
+video shows, and its ``result.json`` keeps the replaced run's figures and commit under
+``"replaces"``. Choose that before seeing the reruns, for every such run, so that no result is
+picked by its outcome.
 """
 
 from __future__ import annotations
@@ -18,10 +25,11 @@ from typing import Any
 
 from agents.checkpoints import atomic_write
 from agents.study import METHODS, StudyConfig, Task, env_kwargs, plan, read_json, write_json_atomic
-from agents.study_tasks import KEPT_RUN_FILES
+from agents.study_tasks import KEPT_RUN_FILES, commit
 from nav_gym.suites import SETTINGS
 
-__all__ = ["reference_failure", "video_jobs", "models_to_restore", "restore_model", "land_video", "video_status", "MODEL_FILES"]
+__all__ = ["reference_failure", "video_jobs", "models_to_restore", "restore_model", "replace_run", "replaced_runs",
+           "land_video", "video_status", "NotReproduced", "MODEL_FILES"]
 
 MODEL_FILES = tuple(name for name in KEPT_RUN_FILES if name != "config.json")
 """The kept files of a run that git does not hold (.gitignore) and a video needs; config.json is committed."""
@@ -80,24 +88,56 @@ def models_to_restore(out: Path, config: StudyConfig) -> list[Task]:
             if model is not None and not _is_kept(out, index, name, spec) and not (out / model / "model.zip").is_file()]
 
 
+class NotReproduced(RuntimeError):
+    """A rerun of a finished run whose held-out episodes differ from the committed ones."""
+
+
+def _successes(content: bytes) -> int:
+    return sum(row["success"] == "True" for row in csv.DictReader(content.decode().splitlines()))
+
+
 def restore_model(out: Path, task: Task, files: dict[str, bytes]) -> None:
     """Writes the model files of a rerun of `task` into its run folder if the rerun reproduced it.
 
-    Raises RuntimeError (nothing written) if the rerun's held-out ``episodes.csv`` differs from
+    Raises NotReproduced (nothing written) if the rerun's held-out ``episodes.csv`` differs from
     the committed one: its model is then not the one whose results the study reports.
     """
     folder = out / task.directory
     committed = (folder / "episodes.csv").read_bytes()
     if files.get("episodes.csv") != committed:
-        def successes(content: bytes) -> int:
-            return sum(row["success"] == "True" for row in csv.DictReader(content.decode().splitlines()))
-
-        raise RuntimeError(f"the rerun of {task.label} did not reproduce its committed held-out episodes "
-                           f"({successes(files.get('episodes.csv', b''))} successes against "
-                           f"{successes(committed)}): its model is not the reported one, so it is not kept")
+        raise NotReproduced(f"the rerun of {task.label} did not reproduce its committed held-out episodes "
+                            f"({_successes(files.get('episodes.csv', b''))} successes against "
+                            f"{_successes(committed)}): its model is not the reported one, so it is not kept")
     for name in MODEL_FILES:
         if name in files:
             atomic_write(str(folder / name), lambda tmp, content=files[name]: Path(tmp).write_bytes(content))
+
+
+def replace_run(out: Path, task: Task, files: dict[str, bytes], why: str) -> dict[str, Any]:
+    """Replaces the finished run of `task` with the files of a rerun that did not reproduce it; returns its result.
+
+    `files` are the rerun's, ``result.json`` included (with the commit its code ran at). The new
+    ``result.json`` records the replaced run under ``"replaces"``: its commit, finish time,
+    successes, collisions and episodes, and `why`.
+    """
+    old = read_json(out / task.directory / "result.json")
+    result = json.loads(files["result.json"])
+    result["replaces"] = {key: old.get(key) for key in ("git_commit", "finished", "successes", "collisions", "episodes")}
+    result["replaces"]["why"] = why
+    files = {**files, "result.json": (json.dumps(result, indent=2, allow_nan=False) + "\n").encode()}
+    commit(out, task.directory, files, replace=True)
+    return result
+
+
+def replaced_runs(out: Path, config: StudyConfig) -> dict[str, dict[str, Any]]:
+    """Returns {task label: what its result.json says it replaced} of the study's runs that replaced another."""
+    replaced = {}
+    for task in plan(config):
+        result = read_json(out / task.directory / "result.json")
+        if result is not None and "replaces" in result:
+            replaced[task.label] = {**result["replaces"], "successes_now": result["successes"],
+                                    "collisions_now": result["collisions"]}
+    return replaced
 
 
 def video_jobs(out: Path, config: StudyConfig) -> list[tuple[str, tuple]]:

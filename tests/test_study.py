@@ -89,6 +89,9 @@ def test_commit_lands_a_task_at_once_and_never_overwrites_results(tmp_path):
     assert not any((tmp_path / ".staging").iterdir())
     with pytest.raises(RuntimeError, match="already holds results"):
         commit(tmp_path, "runs/sparse/reference", {"result.json": b"{}\n"})
+    commit(tmp_path, "runs/sparse/reference", {"result.json": b'{"new": 1}\n'}, replace=True)  # only when asked
+    assert [p.name for p in target.iterdir()] == ["result.json"] and (target / "result.json").read_bytes() == b'{"new": 1}\n'
+    assert not any((tmp_path / ".staging").iterdir())
 
 
 def test_a_task_clears_the_work_folders_of_killed_workers_and_keeps_live_ones(tmp_path, monkeypatch):
@@ -248,6 +251,27 @@ def test_two_run_study_lands_its_results_and_a_resume_skips_the_finished_run(ray
     assert not (run / "model.zip").exists() and not (out / "videos" / "sparse-residual_sac.mp4").exists()
     assert json.loads((out / "summary.json").read_text())["missing_videos"] == ["sparse-residual_sac"]
     assert "Videos not rendered: sparse-residual_sac." in (out / "table.md").read_text()
+    # With --replace-unreproduced that rerun replaces the run: the table reports it, the video shows it,
+    # and its result.json keeps the replaced run's figures.
+    tampered = json.loads((run / "result.json").read_text())
+    assert run_study(config, out, command=["nav-gym-compare", "--out", "study"], replace_unreproduced=True) == 0
+    printed = capsys.readouterr().out
+    assert "rerun sparse/residual_sac/seed0: a video needs its model" in printed and "differs replaces it" in printed
+    assert "replaced sparse/residual_sac/seed0 by its rerun" in printed and "video videos/sparse-residual_sac" in printed
+    assert (run / "episodes.csv").read_text() != episodes and "sparse,kuka_iiwa,7," not in (run / "episodes.csv").read_text()
+    assert zipfile.ZipFile(run / "model.zip").read("policy.pth") == policy
+    result = json.loads((run / "result.json").read_text())
+    assert result["git_commit"] == code and result["replaces"]["finished"] == tampered["finished"]
+    assert result["replaces"]["successes"] == tampered["successes"]
+    assert "did not reproduce" in result["replaces"]["why"] and not (out / ".staging").exists()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["missing_videos"] == [] and set(summary["replaced_runs"]) == {"sparse/residual_sac/seed0"}
+    assert summary["replaced_runs"]["sparse/residual_sac/seed0"]["successes_now"] == result["successes"]
+    assert "Runs replaced by a rerun" in (out / "table.md").read_text()
+    assert [json.loads(line)["event"] for line in (out / "log.jsonl").read_text().splitlines()].count("replaced") == 1
+    # Replaced once, it is the run: the next invocation has nothing to do.
+    assert run_study(config, out, command=["nav-gym-compare", "--out", "study"], replace_unreproduced=True) == 0
+    assert "rerun " not in capsys.readouterr().out
 
 
 def test_a_failing_task_is_retried_once_reported_and_the_study_goes_on(ray_two_cpus, tmp_path, capsys):
