@@ -7,11 +7,13 @@ import json
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import pytest
 
+from agents.study_tasks import WORK_PREFIX, remove_orphaned_work_folders
 from subprocess_env import default_sigint, python_env
 
 pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads the process tree from /proc")
@@ -85,6 +87,12 @@ def test_a_signal_stops_the_study_logs_it_and_leaves_no_ray_process(tmp_path, si
         time.sleep(0.5)
     assert not _alive(ray_processes), [_command(p) for p in _alive(ray_processes)]
     assert not (out / "runs").exists() and not (out / ".staging").exists()
+    # The cancelled task died without its `finally`: its work folder is left, and is an orphan now (the next
+    # task clears it; here the test does, so that a test run leaves nothing in the temporary directory).
+    temp = Path(tempfile.gettempdir())
+    pids = {str(pid) for pid in ray_processes}
+    left = {f for f in temp.glob(WORK_PREFIX + "*_*") if f.name[len(WORK_PREFIX):].split("_")[0] in pids}
+    assert left <= set(remove_orphaned_work_folders(temp)) and not any(f.exists() for f in left)
 
 
 def test_interrupt_on_stop_signals_raises_once_keeps_an_ignored_sigint_and_restores_the_handlers():
