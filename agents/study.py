@@ -20,6 +20,7 @@ Layout of a study folder (paths relative to it)::
 from __future__ import annotations
 
 import dataclasses
+import datetime
 import json
 import shlex
 from pathlib import Path
@@ -30,7 +31,8 @@ from nav_gym.evaluation import DEFAULT_EPISODES, DEFAULT_SEED
 from nav_gym.robots import ROBOTS
 from nav_gym.suites import REFERENCE_POLICIES, SETTINGS
 
-__all__ = ["Method", "METHODS", "StudyConfig", "Task", "plan", "comparable", "is_done", "read_json", "write_json_atomic"]
+__all__ = ["Method", "METHODS", "StudyConfig", "Task", "plan", "comparable", "is_done", "read_json", "write_json_atomic",
+           "append_event"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -217,6 +219,13 @@ def write_json_atomic(obj: Any, path: Path) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     write_json(obj, tmp)
     os.replace(tmp, path)
+
+
+def append_event(path: Path, event: dict[str, Any]) -> None:
+    """Appends `event`, stamped with the UTC time ("at"), as one JSON line to `path`."""
+    event = {"at": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"), **event}
+    with open(path, "a", encoding="utf-8") as f:
+        f.write(json.dumps(event) + "\n")
 
 
 def comparable(spec: Any) -> Any:

@@ -8,7 +8,6 @@ is missing (an interrupted run starts over: runs are short enough to fit a sessi
 from __future__ import annotations
 
 import dataclasses
-import datetime
 import json
 import math
 import os
@@ -20,7 +19,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from agents.study import METHODS, StudyConfig, Task, comparable, is_done, plan, read_json
+from agents.study import METHODS, StudyConfig, Task, append_event, comparable, is_done, plan, read_json
 from agents.signals import interrupt_on_stop_signals
 from agents.study_tasks import commit, execute
 from agents.study_videos import NotReproduced, land_video, models_to_restore, replace_run, restore_model, video_jobs
@@ -42,9 +41,7 @@ SESSION_HOURS = 3.0
 
 def _log(out: Path, event: dict[str, Any]) -> None:
     """Appends one event to log.jsonl (the study's history: tasks done, attempts failed, invocations)."""
-    event = {"at": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"), **event}
-    with open(out / "log.jsonl", "a", encoding="utf-8") as f:
-        f.write(json.dumps(event) + "\n")
+    append_event(out / "log.jsonl", event)
 
 
 def portable_command(command: Sequence[str], root: Path | None = None) -> list[str]:

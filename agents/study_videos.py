@@ -28,7 +28,8 @@ from agents.study import METHODS, StudyConfig, Task, env_kwargs, plan, read_json
 from agents.study_tasks import KEPT_RUN_FILES, commit
 from nav_gym.suites import SETTINGS
 
-__all__ = ["reference_failure", "video_jobs", "models_to_restore", "restore_model", "replace_run", "replaced_runs",
+__all__ = ["reference_failure", "video_jobs", "models_to_restore", "restore_model", "compare_episodes", "replace_run",
+           "replaced_runs",
            "land_video", "video_status", "NotReproduced", "MODEL_FILES"]
 
 MODEL_FILES = tuple(name for name in KEPT_RUN_FILES if name != "config.json")
@@ -92,8 +93,14 @@ class NotReproduced(RuntimeError):
     """A rerun of a finished run whose held-out episodes differ from the committed ones."""
 
 
-def _successes(content: bytes) -> int:
-    return sum(row["success"] == "True" for row in csv.DictReader(content.decode().splitlines()))
+def compare_episodes(committed: bytes, rerun: bytes) -> dict[str, Any]:
+    """Returns how a rerun's held-out ``episodes.csv`` compares with the committed one: reproduced
+    (byte for byte), successes and collisions ([committed, rerun]), the first episode whose row differs."""
+    old, new = (list(csv.DictReader(content.decode().splitlines())) for content in (committed, rerun))
+    return {"reproduced": committed == rerun,
+            "successes": [sum(r["success"] == "True" for r in rows) for rows in (old, new)],
+            "collisions": [sum(r["collision"] == "True" for r in rows) for rows in (old, new)],
+            "first_differing_episode": next((int(a["episode"]) for a, b in zip(old, new) if a != b), None)}
 
 
 def restore_model(out: Path, task: Task, files: dict[str, bytes]) -> None:
@@ -103,11 +110,12 @@ def restore_model(out: Path, task: Task, files: dict[str, bytes]) -> None:
     the committed one: its model is then not the one whose results the study reports.
     """
     folder = out / task.directory
-    committed = (folder / "episodes.csv").read_bytes()
-    if files.get("episodes.csv") != committed:
+    comparison = compare_episodes((folder / "episodes.csv").read_bytes(), files.get("episodes.csv", b""))
+    if not comparison["reproduced"]:
+        committed, rerun = comparison["successes"]
         raise NotReproduced(f"the rerun of {task.label} did not reproduce its committed held-out episodes "
-                            f"({_successes(files.get('episodes.csv', b''))} successes against "
-                            f"{_successes(committed)}): its model is not the reported one, so it is not kept")
+                            f"({rerun} successes against {committed}): its model is not the reported one, "
+                            "so it is not kept")
     for name in MODEL_FILES:
         if name in files:
             atomic_write(str(folder / name), lambda tmp, content=files[name]: Path(tmp).write_bytes(content))

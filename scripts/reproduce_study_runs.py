@@ -16,22 +16,20 @@ not, 2 for an unknown label.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import json
 import sys
 from pathlib import Path
 
-import datetime
-
 import tyro
 
 import nav_gym
 from agents import study_ray
-from agents.study import StudyConfig, is_done, plan, read_json
+from agents.study import StudyConfig, append_event, is_done, plan, read_json
 from agents.study_report import source_commit
 from agents.study_run import portable_command
 from agents.study_tasks import execute
+from agents.study_videos import compare_episodes
 
 
 @dataclasses.dataclass(frozen=True)
@@ -47,24 +45,16 @@ class Args:
 
 
 def compare(label: str, committed: bytes, rerun: bytes) -> dict:
-    """Returns how a rerun's episodes.csv compares with the committed one."""
-    def rows(content: bytes) -> list[dict[str, str]]:
-        return list(csv.DictReader(content.decode().splitlines()))
-
-    old, new = rows(committed), rows(rerun)
-    first = next((int(a["episode"]) for a, b in zip(old, new) if a != b), None)
-    return {"label": label, "reproduced": committed == rerun,
-            "successes": [sum(r["success"] == "True" for r in rows_) for rows_ in (old, new)],
-            "collisions": [sum(r["collision"] == "True" for r in rows_) for rows_ in (old, new)],
-            "first_differing_episode": first}
+    """Returns how a rerun's episodes.csv compares with the committed one (agents.study_videos.compare_episodes)."""
+    return {"label": label, **compare_episodes(committed, rerun)}
 
 
 def main(args: Args) -> int:
     tasks = {t.label: t for t in plan(StudyConfig()) if t.seed is not None}
-    unknown = [label for label in args.labels if label not in tasks or not is_done(args.out, tasks[label])]
     if not args.labels:
         print("labels: name at least one finished run, e.g. cluttered/residual_sac/seed1", file=sys.stderr)
         return 2
+    unknown = [label for label in args.labels if label not in tasks or not is_done(args.out, tasks[label])]
     if unknown:
         print(f"labels must name finished runs of the default study in {args.out}; not: {', '.join(unknown)}",
               file=sys.stderr)
@@ -80,9 +70,7 @@ def main(args: Args) -> int:
         line["wall"] = json.loads(files["result.json"])["wall"]
         print(json.dumps(line), flush=True)
         if args.record:
-            at = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
-            with open(args.out / "reproductions.jsonl", "a", encoding="utf-8") as f:
-                f.write(json.dumps({"at": at, "command": command, "env_id": nav_gym.ENV_ID, **line}) + "\n")
+            append_event(args.out / "reproductions.jsonl", {"command": command, "env_id": nav_gym.ENV_ID, **line})
         if not line["reproduced"]:
             failed.append(label)
 
