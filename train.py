@@ -1,4 +1,4 @@
-"""``python train.py``: ``nav-gym train`` from a checkout, the same command (:mod:`agents.training`).
+"""``python train.py``: ``nav-gym train`` from a checkout, the same command (:mod:`agents.training.run`).
 
 Examples::
 
@@ -13,7 +13,7 @@ Examples::
 
 import sys
 
-from agents.training import main
+from agents.training.run import main
 
 __all__ = ["main"]
 

@@ -1,4 +1,4 @@
-"""Input checks of the equation functions in ``baselines.navigation``: each raises a ValueError that
+"""Input checks of the equation functions in ``baselines.navigation.function``: each raises a ValueError that
 names the argument and what is allowed. Only the public, validated functions call them; the
 per-observation path of the policy relies on the checks made once at construction.
 """

@@ -5,7 +5,7 @@ float64; the per-observation kernels (``_pinv_sigma3``, ``_projector``, ``_sub_t
 and the policy. ``J_e`` is the ``(m, n)`` end-effector Jacobian (``m <= n``),
 ``jacobians`` the ``(nd, m, n)`` stack of detection-point Jacobians ``J_i`` of (3),
 ``beta_i`` and ``grad_beta_i`` the per-detection-point obstacle function of (7) and
-its gradient (``baselines.navigation.detection_point_obstacle_function``).
+its gradient (``baselines.navigation.function.detection_point_obstacle_function``).
 
 * Eq. (30): ``J_e^+ = J_e^T (J_e J_e^T)^(-1)``; eq. (11): ``P = I_n - J_e^+ J_e``.
 * Eq. (14): ``y_a = sum_i k_hi exp(-alpha_i beta_i^2)``.

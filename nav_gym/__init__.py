@@ -29,7 +29,11 @@ _import_pybullet_quietly()
 
 from gymnasium.envs.registration import register  # noqa: E402
 
-from nav_gym.env import DEFAULT_MAX_EPISODE_STEPS, RedundantArmNavEnv  # noqa: E402
+from nav_gym import _moved  # noqa: E402
+
+_moved.install()  # module paths of earlier layouts keep importing (nav_gym._moved)
+
+from nav_gym.envs.env import DEFAULT_MAX_EPISODE_STEPS, RedundantArmNavEnv  # noqa: E402
 
 from nav_gym.versions import ENV_ID, ENV_ID_V0, ENV_IDS  # noqa: E402
 
@@ -37,5 +41,5 @@ __all__ = ["RedundantArmNavEnv", "ENV_ID", "ENV_ID_V0"]
 __version__ = "0.1.0"
 
 for _env_id, _settings in ENV_IDS.items():
-    register(id=_env_id, entry_point="nav_gym.env:RedundantArmNavEnv", max_episode_steps=DEFAULT_MAX_EPISODE_STEPS,
+    register(id=_env_id, entry_point="nav_gym:RedundantArmNavEnv", max_episode_steps=DEFAULT_MAX_EPISODE_STEPS,
              kwargs=dict(_settings))

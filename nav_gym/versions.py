@@ -1,6 +1,6 @@
 """The versions of the environment id, and what each one changed (Gymnasium's rule: a changed default is a new id).
 
-:class:`nav_gym.config.EnvConfig`'s defaults are those of the newest id, ``ENV_ID``. Each older id is
+:class:`nav_gym.envs.config.EnvConfig`'s defaults are those of the newest id, ``ENV_ID``. Each older id is
 registered with the settings that restore its defaults (``kwargs`` of ``gym.register``), so a result
 produced on it can still be reproduced with ``gym.make(<old id>)``; keywords given to ``gym.make``
 still override them.
@@ -35,7 +35,7 @@ ENV_ID_V0 = "NavGym/RedundantArmNav-v0"
 
 V0_SETTINGS: dict[str, Any] = {
     # The reward (issue 7): v0 paid -|x_e - x*| per step, so ending an episode by a collision paid
-    # more than carrying on from far away; v1 pays progress (nav_gym.reward) and ends on a boundary exit.
+    # more than carrying on from far away; v1 pays progress (nav_gym.envs.reward) and ends on a boundary exit.
     "reward_type": "dense",
     "collision_penalty": 10.0,
     "boundary_penalty": 1.0,

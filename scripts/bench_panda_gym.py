@@ -27,7 +27,7 @@ from pathlib import Path
 import tyro
 
 import nav_gym
-from nav_gym.cli import EnvSettings, env_settings
+from nav_gym.cli.settings import EnvSettings, env_settings
 
 PANDA_GYM = "panda-gym==3.0.7"
 DEFAULT_VENV = Path.home() / ".cache" / "nav_gym" / "panda-gym-3.0.7"
@@ -57,7 +57,7 @@ class Args:
     venv: Path = DEFAULT_VENV
     """Virtual environment of panda-gym (created on the first run)."""
     env: EnvSettings = ()
-    """A NavGym setting KEY=VALUE, repeatable (nav_gym.cli.parse_env_setting)."""
+    """A NavGym setting KEY=VALUE, repeatable (nav_gym.cli.settings.parse_env_setting)."""
 
 
 def main() -> None:

@@ -1,4 +1,4 @@
-"""Benchmark and gain sweep of the reference policy (baselines.reference).
+"""Benchmark and gain sweep of the reference policy (baselines.reference.policy).
 
 Usage::
 
@@ -16,7 +16,7 @@ one per core are inflated), and a cProfile summary of where the time goes.
 ``sweep`` rolls the policy out for ``--episodes`` episodes per (robot, scenario), seeds
 ``--seed`` onwards, and prints successes, collisions, the mean steps of successful episodes,
 the smallest true clearance and the seeds that failed: the measurement behind the defaults of
-:class:`baselines.reference.ReferenceConfig`.
+:class:`baselines.reference.policy.ReferenceConfig`.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ import tyro
 
 import nav_gym
 from baselines import POLICIES
-from nav_gym.cli import EnvSettings, env_settings
+from nav_gym.cli.settings import EnvSettings, env_settings
 
 
 def record_observations(robot: str, count: int, seed: int, env_kwargs: dict | None = None,

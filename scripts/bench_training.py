@@ -1,6 +1,6 @@
 """Measure the env-step throughput of the default residual SAC learner, alone and as two seeds side by side.
 
-One run builds the default residual SAC (agents/sb3.py: flat observation, 3-step returns, (256, 256)
+One run builds the default residual SAC (agents/training/sb3.py: flat observation, 3-step returns, (256, 256)
 networks, batch 256, one gradient step per ``train_freq`` = 2 env steps, one torch thread) on the
 residual-wrapped env and times two phases: the reference warm-up (no gradient steps: the env,
 the reference and SB3's collection) and ``--steps`` env steps of learning (actor and critics).
@@ -48,8 +48,8 @@ def _one_run(args: Args, seed: int, queue: multiprocessing.Queue) -> None:
 
     import functools
 
-    from agents.loading import make_env_id
-    from agents.sb3 import SACHyperparameters, learner_env, make_model
+    from agents.rl.loading import make_env_id
+    from agents.training.sb3 import SACHyperparameters, learner_env, make_model
 
     torch.set_num_threads(args.torch_threads)
     overrides = {k: v for k, v in (("train_freq", args.train_freq), ("batch_size", args.batch_size),

@@ -55,13 +55,13 @@ class Args:
 
 def _checkpoint(run: Path, steps: int) -> Path:
     """Returns the run's model saved at ``steps`` env steps (the final model if it is the one)."""
-    from agents.run_dir import run_files
+    from agents.rl.run_files import run_files
 
     candidate = run / "checkpoints" / f"model_{steps}_steps.zip"
     if candidate.is_file():
         return candidate
     final = Path(run_files(run).model)
-    from agents.loading import load_trained_policy
+    from agents.rl.loading import load_trained_policy
 
     if load_trained_policy(final).model.num_timesteps >= steps:
         return final
@@ -70,7 +70,7 @@ def _checkpoint(run: Path, steps: int) -> Path:
 
 def _evaluate(policy: str, out: Path, args: Args) -> dict:
     """Evaluates ``policy`` (a name, or a model path labelled by its path relative to the run's parent)."""
-    from nav_gym.evaluation import PolicySpec, evaluate
+    from nav_gym.evaluation.evaluator import PolicySpec, evaluate
 
     spec: str | PolicySpec = policy
     if Path(policy).exists():
@@ -106,9 +106,9 @@ def _plot(curve: list[dict], reference_success: float, path: Path, title: str) -
 
 def main(args: Args) -> int:
     import nav_gym
-    from agents.periodic_evaluation import read_curve
-    from agents.run_dir import CONFIG_NAME
-    from nav_gym.result_files import write_text_atomic
+    from agents.training.periodic_evaluation import read_curve
+    from agents.rl.run_files import CONFIG_NAME
+    from nav_gym.reporting.result_files import write_text_atomic
 
     args.out.mkdir(parents=True, exist_ok=True)
     config = json.loads((args.run / CONFIG_NAME).read_text())
@@ -119,7 +119,7 @@ def main(args: Args) -> int:
     curve = read_curve(str(args.run / "eval" / "curve.csv"))
     best_model = args.run / "best" / "best_model.zip"
     if args.best and best_model.is_file():
-        from agents.periodic_evaluation import score
+        from agents.training.periodic_evaluation import score
 
         chosen = max(curve, key=score)  # the first row of the best score: the one best_model.zip was saved at
         chosen = next(r for r in curve if score(r) == score(chosen))

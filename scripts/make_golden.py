@@ -13,7 +13,7 @@ import csv
 import sys
 from pathlib import Path
 
-from nav_gym.evaluation import evaluate
+from nav_gym.evaluation.evaluator import evaluate
 from nav_gym.versions import V0_SETTINGS
 
 GOLDEN = Path(__file__).resolve().parents[1] / "tests" / "golden"

@@ -17,7 +17,7 @@ import numpy as np
 import tyro
 
 import nav_gym  # noqa: F401  (registers the ids)
-from nav_gym.cli import EnvSettings, env_settings
+from nav_gym.cli.settings import EnvSettings, env_settings
 
 
 @dataclasses.dataclass(frozen=True)

@@ -7,12 +7,12 @@
 # (a run.json present) are skipped, so an interrupted suite resumes where it stopped.
 # Usage: bash scripts/reference_suite.sh [episodes] [workers] [policies...]
 #   then: python scripts/suite_table.py results/reference_suite/<version>  (the README's table)
-#   The suite is nav_gym.suites.REFERENCE_SUITE: its robots, its scenarios, its policies (the
+#   The suite is nav_gym.evaluation.suites.REFERENCE_SUITE: its robots, its scenarios, its policies (the
 #   default; name some to run only those) and its episodes (the default). SCENARIOS="empty sparse"
 #   in the environment restricts the scenarios.
 set -euo pipefail
 python=${PYTHON:-python}
-suite() { "$python" -c "from nav_gym.suites import REFERENCE_SUITE, setting; s = REFERENCE_SUITE; $1"; }
+suite() { "$python" -c "from nav_gym.evaluation.suites import REFERENCE_SUITE, setting; s = REFERENCE_SUITE; $1"; }
 episodes="${1:-$(suite 'print(s.episodes)')}"
 workers="${2:-1}"
 shift $(( $# > 2 ? 2 : $# ))

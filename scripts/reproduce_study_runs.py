@@ -4,7 +4,7 @@ Usage: python scripts/reproduce_study_runs.py cluttered/residual_sac/seed1 [LABE
        [--out results/comparison] [--cpus 2] [--no-record]
 
 Each label is a finished task of the default study (``nav-gym compare --dry-run`` lists them).
-Each rerun is one Ray task of one CPU (the same ``agents.study_tasks.execute`` as the study), in a
+Each rerun is one Ray task of one CPU (the same ``agents.study.tasks.execute`` as the study), in a
 temporary folder: the study's runs do not change. For each run the script prints one JSON line:
 the label, whether the rerun's ``episodes.csv`` is byte for byte the committed one, the success
 and collision counts of both (committed first), the first held-out episode whose row differs,
@@ -24,12 +24,12 @@ from pathlib import Path
 import tyro
 
 import nav_gym
-from agents import study_ray
-from agents.study import StudyConfig, append_event, is_done, plan, read_json
-from agents.study_report import source_commit
-from agents.study_run import portable_command
-from agents.study_tasks import execute
-from agents.study_videos import compare_episodes
+from agents.study import scheduling
+from agents.study.config import StudyConfig, append_event, is_done, plan, read_json
+from agents.study.report import source_commit
+from agents.study.run import portable_command
+from agents.study.tasks import execute
+from agents.study.videos import compare_episodes
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,7 +45,7 @@ class Args:
 
 
 def compare(label: str, committed: bytes, rerun: bytes) -> dict:
-    """Returns how a rerun's episodes.csv compares with the committed one (agents.study_videos.compare_episodes)."""
+    """Returns how a rerun's episodes.csv compares with the committed one (agents.study.videos.compare_episodes)."""
     return {"label": label, **compare_episodes(committed, rerun)}
 
 
@@ -77,9 +77,9 @@ def main(args: Args) -> int:
     def on_failure(failure: dict) -> None:
         print(f"FAILED {failure['label']} (attempt {failure['attempt']}): {failure['error']}", flush=True)
 
-    started = study_ray.connect(None, args.cpus)
+    started = scheduling.connect(None, args.cpus)
     try:
-        errors = study_ray.schedule(execute, [(label, (label, tasks[label].directory, tasks[label].spec))
+        errors = scheduling.schedule(execute, [(label, (label, tasks[label].directory, tasks[label].spec))
                                               for label in args.labels], on_result, on_failure, attempts=1)
     finally:
         if started:

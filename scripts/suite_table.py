@@ -15,7 +15,7 @@ from typing import Annotated
 import pandas as pd
 import tyro
 
-from nav_gym.result_files import write_text_atomic
+from nav_gym.reporting.result_files import write_text_atomic
 
 HEADER = ("| env | robot | policy | scenario | n | success % | collision % | boundary % | joint limit % | time to goal s |\n"
           "|---|---|---|---|---|---|---|---|---|---|\n")

@@ -45,12 +45,12 @@ import numpy as np
 import scipy.linalg
 import tyro
 
-from nav_gym.actuation import PDController, RiseController, TrajectoryGenerator
+from nav_gym.control.actuation import PDController, RiseController, TrajectoryGenerator
 from nav_gym.robots import ROBOTS, PDGains, RiseGains, RobotDescription
-from nav_gym.sim import DynamicsParameters, Simulation
+from nav_gym.sim.simulation import DynamicsParameters, Simulation
 
 PHYSICS_DT = 1e-3  # set by --physics-frequency
-ARMATURE = 0.0  # kg m^2 per joint, set by --armature (see nav_gym.sim.Simulation)
+ARMATURE = 0.0  # kg m^2 per joint, set by --armature (see nav_gym.sim.simulation.Simulation)
 CONTROL_DT = 0.04
 AMPLITUDE = 0.3
 FREQUENCY = 0.5
@@ -78,7 +78,7 @@ def random_dynamics(robot: RobotDescription, rng: np.random.Generator, env_range
     if not env_ranges:
         return DynamicsParameters(mass_scale=mass, inertia_scale=inertia, joint_damping=np.zeros(n),
                                   joint_friction=np.zeros(n), payload_mass=0.0)
-    from nav_gym.config import EnvConfig
+    from nav_gym.envs.config import EnvConfig
 
     cfg = EnvConfig()
     return DynamicsParameters(mass_scale=mass, inertia_scale=inertia,

@@ -1,4 +1,4 @@
-"""Geometry helpers shared by the tests of baselines.navigation: the test scene's constants,
+"""Geometry helpers shared by the tests of baselines.navigation.function: the test scene's constants,
 random points and a central finite difference."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Tests of nav_gym/actuation.py: Sat (25), the trajectory generator (24), RISE (26)-(28), PD."""
+"""Tests of nav_gym/control/actuation.py: Sat (25), the trajectory generator (24), RISE (26)-(28), PD."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import nav_gym.actuation as actuation
-from nav_gym.actuation import PDController, RiseController, TrajectoryGenerator, saturate
+import nav_gym.control.actuation as actuation
+from nav_gym.control.actuation import PDController, RiseController, TrajectoryGenerator, saturate
 from nav_gym.robots import ROBOTS, PDGains, RiseGains
 
 # ---------------------------------------------------------------------------------- generator
@@ -304,7 +304,7 @@ def test_actuation_does_not_touch_the_dynamics_model() -> None:
             imported.update(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom):
             imported.add(node.module or "")
-    assert not any(name.split(".")[0] == "pybullet" or name == "nav_gym.sim" for name in imported), imported
+    assert not any(name.split(".")[0] == "pybullet" or name == "nav_gym.sim.simulation" for name in imported), imported
     assert "pybullet" not in source.lower()
     for name in ("getDynamicsInfo", "calculateMassMatrix", "calculateInverseDynamics"):
         assert name not in source

@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from nav_gym.actuation import PDController, RiseController
+from nav_gym.control.actuation import PDController, RiseController
 from nav_gym.robots import ROBOTS, RobotDescription
 
 
@@ -33,7 +33,7 @@ class Tracking:
 
 def _track(robot: RobotDescription, controller: RiseController | PDController, task: str, seed: int) -> Tracking:
     """Returns the tracking figures of ``controller`` on ``task`` ('hold' 2 s, 'sine' 3 s)."""
-    from nav_gym.sim import DynamicsParameters, Simulation
+    from nav_gym.sim.simulation import DynamicsParameters, Simulation
 
     n = robot.n_joints
     rng = np.random.default_rng(seed)

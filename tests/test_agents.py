@@ -9,8 +9,8 @@ import pytest
 from gymnasium import spaces
 
 import nav_gym
-from agents.loading import TrainedPolicy
-from agents.residual import REFERENCE_KEY, ResidualActionWrapper, combine_actions
+from agents.rl.loading import TrainedPolicy
+from agents.rl.residual import REFERENCE_KEY, ResidualActionWrapper, combine_actions
 
 N = 7
 EPISODE_STEPS = 20
@@ -148,7 +148,7 @@ def test_augmented_observation_space_on_the_real_env(make_env):
 @pytest.fixture(scope="module")
 def observation_batch():
     """Returns (raw observation batch, reference policy, env kwargs) from a few real resets and steps."""
-    from baselines.reference import ReferencePolicy
+    from baselines.reference.policy import ReferencePolicy
 
     env = gym.make(nav_gym.ENV_ID, max_episode_steps=EPISODE_STEPS)
     reference = ReferencePolicy.from_env(env)
@@ -168,14 +168,14 @@ def observation_batch():
 def _residual_venv(scale: float):
     from stable_baselines3.common.env_util import make_vec_env
 
-    from agents.loading import make_env_id
+    from agents.rl.loading import make_env_id
 
     return make_vec_env(make_env_id(), n_envs=1, seed=0, env_kwargs={"max_episode_steps": EPISODE_STEPS},
                         wrapper_class=ResidualActionWrapper, wrapper_kwargs={"scale": scale})
 
 
 def _tiny_hyperparameters(algo: str, **overrides):
-    from agents.sb3 import HYPERPARAMETERS
+    from agents.training.sb3 import HYPERPARAMETERS
 
     if algo == "ppo":
         return HYPERPARAMETERS[algo](net_arch=(32, 32), n_steps=16, batch_size=16)
@@ -188,7 +188,7 @@ def _tiny_hyperparameters(algo: str, **overrides):
 def test_zero_initialised_residual_reproduces_the_reference(algo, observation_batch):
     import torch as th
 
-    from agents.sb3 import make_model, make_vec_normalize
+    from agents.training.sb3 import make_model, make_vec_normalize
 
     batch, reference = observation_batch
     scale = 0.5

@@ -31,7 +31,7 @@ def _ours(text: str) -> list[str]:
 def test_nav_gym_has_the_four_subcommands_in_one_entry_point():
     assert tuple(cli.commands()) == COMMANDS
     text = (REPO / "pyproject.toml").read_text()
-    assert 'nav-gym = "agents.cli:main"' in text and 'nav-gym-compare = "agents.study_cli:main"' in text
+    assert 'nav-gym = "agents.cli:main"' in text and 'nav-gym-compare = "agents.study.compare:main"' in text
 
 
 @pytest.mark.parametrize("command", COMMANDS)
@@ -54,7 +54,7 @@ def test_booleans_are_plain_flags(capsys):
     for flag in ("--her, --no-her", "--normalize, --no-normalize", "--residual, --no-residual"):
         assert flag in out
     assert "{None,True,False}" not in out
-    from agents.train_args import parse_argv
+    from agents.training.settings import parse_argv
 
     assert parse_argv(["--her"]).her is True and parse_argv(["--no-her"]).her is False
     assert parse_argv([]).her is None
@@ -62,7 +62,7 @@ def test_booleans_are_plain_flags(capsys):
 
 def test_train_py_and_nav_gym_train_are_the_same_entry():
     import train
-    from agents import training
+    from agents.training import run as training
 
     assert train.main is training.main
     script, command = _run("train.py", "--help"), _run("-m", "agents.cli", "train", "--help")
@@ -100,10 +100,10 @@ def test_a_value_the_parser_refuses_exits_2_naming_the_parameter(argv, message, 
 
 
 def test_every_env_option_is_parsed_by_the_same_function(monkeypatch):
-    """evaluate, bench and train declare --env with one type and read it through nav_gym.cli.env_settings."""
-    from agents import training
-    from agents.train_args import Train
-    from nav_gym import bench
+    """evaluate, bench and train declare --env with one type and read it through nav_gym.cli.settings.env_settings."""
+    from agents.training import run as training
+    from agents.training.settings import Train
+    from nav_gym.cli import bench
 
     for command in (env_cli.Evaluate, bench.Bench, Train):
         (field,) = [f for f in dataclasses.fields(command) if f.name == "env"]
@@ -132,7 +132,7 @@ NEW_ARGV = ["--seed", "0", "--algo", "sac", "--scenario", "cluttered", "--robot"
 
 
 def test_the_older_spellings_ask_for_the_same_run():
-    from agents.train_args import settings_of, upgrade_argv
+    from agents.training.settings import settings_of, upgrade_argv
 
     assert upgrade_argv(["--env-kwargs", "{}", "--her", "True", "--normalize", "None"]) == ["--her"]
     assert settings_of(OLD_ARGV) == settings_of(NEW_ARGV)
@@ -144,7 +144,7 @@ def test_the_older_spellings_ask_for_the_same_run():
 def test_a_study_task_recorded_with_env_kwargs_is_still_done(tmp_path):
     """A finished task whose result.json holds the older train_argv (--env-kwargs '{...}') counts as done;
     one recorded with other settings is still refused."""
-    from agents.study import StudyConfig, is_done, plan
+    from agents.study.config import StudyConfig, is_done, plan
 
     config = StudyConfig(settings=("cluttered_noisy",), methods=("residual_sac",), seeds=(0,), timesteps=300)
     (task,) = plan(config)
@@ -166,7 +166,7 @@ def test_a_study_task_recorded_with_env_kwargs_is_still_done(tmp_path):
 
 
 def test_a_resumed_run_saved_with_env_kwargs_keeps_its_settings():
-    from agents.train_args import upgrade_saved_args
+    from agents.training.settings import upgrade_saved_args
 
     assert upgrade_saved_args({"env_kwargs": '{"n_sensors": 6}', "algo": "sac"}) == \
         {"env": ["n_sensors=6"], "algo": "sac"}
@@ -174,8 +174,8 @@ def test_a_resumed_run_saved_with_env_kwargs_keeps_its_settings():
 
 
 def test_compare_records_the_command_that_asks_for_its_study():
-    from agents.study import StudyConfig
-    from agents.study_cli import Compare
+    from agents.study.config import StudyConfig
+    from agents.study.compare import Compare
 
     compare = Compare(study=StudyConfig(seeds=(0,), video=False), out=Path("/tmp/x"), dry_run=True)
     assert compare.argv() == ["--seeds", "0", "--no-video", "--out", "/tmp/x", "--dry-run"]
@@ -186,7 +186,7 @@ def test_the_packages_never_import_the_top_level_scripts():
     import ast
 
     for package in ("nav_gym", "baselines", "agents"):
-        for path in sorted((REPO / package).glob("*.py")):
+        for path in sorted((REPO / package).rglob("*.py")):
             for node in ast.walk(ast.parse(path.read_text(), str(path))):
                 names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
                     [node.module or ""] if isinstance(node, ast.ImportFrom) and node.level == 0 else []
@@ -196,8 +196,8 @@ def test_the_packages_never_import_the_top_level_scripts():
 
 def test_a_study_refuses_train_args_in_an_older_spelling_before_it_starts(tmp_path):
     """Older spellings are read back from finished tasks only; a new run gets what train itself parses."""
-    from agents.study import StudyConfig
-    from agents.study_run import run_study
+    from agents.study.config import StudyConfig
+    from agents.study.run import run_study
 
     config = StudyConfig(settings=("sparse",), methods=("residual_sac",), seeds=(0,), timesteps=300,
                          train_args="--her True")

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import nav_gym
-from nav_gym.config import EnvConfig
+from nav_gym.envs.config import EnvConfig
 
 BAD = [
     ({"robot": "ur5"}, "robot"),

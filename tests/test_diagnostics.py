@@ -1,4 +1,4 @@
-"""The diagnostics protocol (nav_gym.policies.Diagnosed): the reference reports the paper's quantities
+"""The diagnostics protocol (nav_gym.evaluation.policies.Diagnosed): the reference reports the paper's quantities
 behind its last action, every wrapper forwards its reference's, and run_episode traces them.
 
 Checked on real observations: the residual environment wrapper and a saved residual policy report
@@ -16,11 +16,11 @@ import numpy as np
 import pytest
 
 import nav_gym
-from agents.loading import TrainedPolicy
-from agents.residual import ResidualActionWrapper
+from agents.rl.loading import TrainedPolicy
+from agents.rl.residual import ResidualActionWrapper
 from baselines import NoNullSpacePolicy, NoObstaclesPolicy, ReferencePolicy
-from nav_gym.episode import run_episode
-from nav_gym.policies import Diagnosed, diagnostics_of
+from nav_gym.evaluation.episode import run_episode
+from nav_gym.evaluation.policies import Diagnosed, diagnostics_of
 
 
 class _ZeroModel:

@@ -12,7 +12,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import SubprocVecEnv
 
 import nav_gym
-from nav_gym.obstacles import sphere
+from nav_gym.sim.obstacles import sphere
 
 
 def test_gymnasium_check_env(make_env):

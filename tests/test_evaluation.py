@@ -1,4 +1,4 @@
-"""Tests for nav_gym.evaluation and the nav-gym command: metrics against the infos, worker
+"""Tests for nav_gym.evaluation.evaluator and the nav-gym command: metrics against the infos, worker
 independence of the records, one-line errors, and the files of an evaluation."""
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from nav_gym import cli, evaluation
-from nav_gym.config import SCENARIOS
-from nav_gym.evaluation import SetupError, evaluate, make_env, run_episode
+from nav_gym.envs.config import SCENARIOS
+from nav_gym.evaluation.evaluator import SetupError, evaluate, make_env, run_episode
 
 REPO = Path(__file__).resolve().parents[1]
 SHORT = {"max_episode_steps": 10}
@@ -38,7 +38,7 @@ class ConstantPolicy:
         return self.action.copy(), state
 
     def diagnostics(self):
-        """Reports the step counter as ``phi`` (the protocol of nav_gym.policies.Diagnosed)."""
+        """Reports the step counter as ``phi`` (the protocol of nav_gym.evaluation.policies.Diagnosed)."""
         return {"phi": self.phi} if self.signals else {}
 
 
@@ -119,8 +119,8 @@ def test_policy_without_signals_has_no_phi_in_trace_and_empty_scene_has_infinite
 
 
 def test_successful_episode_has_time_to_goal():
-    pytest.importorskip("baselines.reference")
-    from baselines.reference import ReferencePolicy
+    pytest.importorskip("baselines.reference.policy")
+    from baselines.reference.policy import ReferencePolicy
 
     env = make_env("empty", {"max_episode_steps": 250})
     try:
@@ -175,7 +175,7 @@ def test_setup_errors_name_what_exists(tmp_path):
 
 
 def test_saved_model_runs_with_its_training_settings(tmp_path):
-    pytest.importorskip("agents.loading")
+    pytest.importorskip("agents.rl.loading")
     from stable_baselines3 import PPO
 
     run = tmp_path / "run"

@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 
 from nav_gym import evaluation
-from nav_gym.eval_output import EvaluationOutput, read_records
-from nav_gym.evaluation import SetupError, default_out_dir, evaluate, make_env
-from nav_gym.progress import LINES, Progress
+from nav_gym.evaluation.output import EvaluationOutput, read_records
+from nav_gym.evaluation.evaluator import SetupError, default_out_dir, evaluate, make_env
+from nav_gym.evaluation.progress import LINES, Progress
 from subprocess_env import REPO, default_sigint, python_env
 SHORT = {"max_episode_steps": 8}
 PLAYED: list[int] = []
@@ -190,7 +190,7 @@ def test_progress_prints_plain_lines_when_not_a_terminal():
 # ------------------------------------------------------------------------------------- saved runs
 @pytest.fixture
 def saved_run(tmp_path):
-    pytest.importorskip("agents.loading")
+    pytest.importorskip("agents.rl.loading")
     from stable_baselines3 import PPO
 
     run = tmp_path / "run"
@@ -226,7 +226,7 @@ def test_an_override_that_contradicts_the_saved_run_is_refused_up_front(saved_ru
 
 # ------------------------------------------------------------------------------------- one-way dependencies
 def test_nav_gym_never_imports_baselines_or_agents():
-    for path in sorted((REPO / "nav_gym").glob("*.py")):
+    for path in sorted((REPO / "nav_gym").rglob("*.py")):
         for node in ast.walk(ast.parse(path.read_text(), str(path))):
             names = []
             if isinstance(node, ast.Import):
@@ -235,8 +235,8 @@ def test_nav_gym_never_imports_baselines_or_agents():
                 names = [node.module or ""]
             for name in names:
                 assert name.split(".")[0] not in ("baselines", "agents"), f"{path.name} imports {name}"
-    code = ("import sys, nav_gym, nav_gym.evaluation, nav_gym.cli, nav_gym.reporting, nav_gym.policies; "
-            "nav_gym.cli.commands(); "
+    code = ("import sys, nav_gym, nav_gym.evaluation.evaluator, nav_gym.cli, nav_gym.reporting, nav_gym.evaluation.policies; "
+            "nav_gym.cli.dispatch.commands(); "
             "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('baselines', 'agents')); "
             "print(bad); sys.exit(1 if bad else 0)")
     result = subprocess.run([sys.executable, "-c", code], env=python_env(), capture_output=True, text=True, timeout=120)

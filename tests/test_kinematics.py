@@ -4,7 +4,7 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from nav_gym.kinematics import KinematicModel
+from nav_gym.kinematics.model import KinematicModel
 from nav_gym.robots import ROBOTS
 
 

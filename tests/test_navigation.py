@@ -1,4 +1,4 @@
-"""Tests for baselines.navigation: the bump (5), the workspace (6) and obstacle (7) factors, checked by properties
+"""Tests for baselines.navigation.function: the bump (5), the workspace (6) and obstacle (7) factors, checked by properties
 (beta (9), phi (8) and (12): tests/test_navigation_function.py)."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from baselines.navigation import (
+from baselines.navigation.function import (
     detection_point_obstacle_function,
     obstacle_factors,
     smooth_bump,

@@ -1,11 +1,11 @@
-"""Tests for baselines.navigation's eq. (9) beta, eq. (8) phi and its gradient, and eq. (12), checked by properties."""
+"""Tests for baselines.navigation.function's eq. (9) beta, eq. (8) phi and its gradient, and eq. (12), checked by properties."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from baselines.navigation import (
+from baselines.navigation.function import (
     BetaTerms,
     beta_and_gradient,
     detection_point_obstacle_function,

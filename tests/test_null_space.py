@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from baselines.navigation import detection_point_obstacle_function, obstacle_factors
+from baselines.navigation.function import detection_point_obstacle_function, obstacle_factors
 from baselines.null_space import (
     kinematic_command,
     null_space_controller,

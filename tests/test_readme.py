@@ -5,7 +5,7 @@ import dataclasses
 import re
 from pathlib import Path
 
-from nav_gym.config import EnvConfig
+from nav_gym.envs.config import EnvConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()

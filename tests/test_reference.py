@@ -1,4 +1,4 @@
-"""Tests for baselines.reference and baselines.ablations: the paper's controller as a policy.
+"""Tests for baselines.reference.policy and baselines.ablations: the paper's controller as a policy.
 
 Properties checked on real observations of the environment: obstacle points rebuilt from the
 ranges equal the simulator's ray hits, the null-space term does not move the end-effector
@@ -20,9 +20,9 @@ import pytest
 
 import nav_gym
 from baselines import POLICIES, AsPrintedPolicy, NoNullSpacePolicy, NoObstaclesPolicy, ReferenceConfig, ReferencePolicy
-from baselines.reference import DIAGNOSTIC_KEYS
-from nav_gym.obstacles import sphere
-from nav_gym.policies import Diagnosed
+from baselines.reference.policy import DIAGNOSTIC_KEYS
+from nav_gym.sim.obstacles import sphere
+from nav_gym.evaluation.policies import Diagnosed
 
 BASELINES_DIR = Path(__file__).resolve().parents[1] / "baselines"
 
@@ -289,14 +289,15 @@ def test_evaluate_policy_runs_on_a_dummy_vec_env() -> None:
 FORBIDDEN = [
     "getBasePositionAndOrientation", "getClosestPoints", "getContactPoints", "getDynamicsInfo",
     "calculateMassMatrix", "calculateInverseDynamics", "getJointState", "getLinkState", "rayTest",
-    "import pybullet", "nav_gym.sim", "nav_gym.scenes", "nav_gym.obstacles", "nav_gym.sensors", "nav_gym.sensing_world",
+    "import pybullet", "nav_gym.sim", "nav_gym.sensing.sensor", "nav_gym.sensing.world",
     ".scene", ".dynamics", ".sim.", ".sim)", ".sensors", ".sensing_world", "min_clearance", "in_contact", "_q", "_kin_state",
 ]
 
 
 def test_baselines_source_reads_no_ground_truth() -> None:
-    sources = sorted(BASELINES_DIR.glob("*.py"))
-    assert {s.name for s in sources} >= {"reference.py", "ablations.py", "navigation.py", "null_space.py"}
+    sources = sorted(BASELINES_DIR.rglob("*.py"))
+    assert {s.relative_to(BASELINES_DIR).as_posix() for s in sources} >= {
+        "reference/policy.py", "ablations.py", "navigation/function.py", "null_space.py"}
     for source in sources:
         code = "\n".join(line for line in source.read_text().splitlines())
         for word in FORBIDDEN:

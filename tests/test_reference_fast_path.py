@@ -12,7 +12,7 @@ import pytest
 
 import nav_gym
 from baselines import AsPrintedPolicy, ReferenceConfig, ReferencePolicy
-from baselines.navigation import (
+from baselines.navigation.function import (
     beta_and_gradient,
     speed_floor_gain,
     navigation_function,
@@ -29,7 +29,7 @@ from baselines.null_space import (
     sub_task_function,
     sub_task_jacobian,
 )
-from nav_gym.obstacles import sphere
+from nav_gym.sim.obstacles import sphere
 
 
 def observations(env: gym.Env, count: int = 60, seed: int = 1000) -> list[dict]:

@@ -57,7 +57,7 @@ FILES = _scanned()
 
 def test_the_scan_sees_the_code_and_the_notes() -> None:
     names = {p.relative_to(ROOT).as_posix() for p in FILES}
-    assert {"baselines/reference.py", "nav_gym/env.py", "docs/paper-notes.md", "pyproject.toml"} <= names
+    assert {"baselines/reference/policy.py", "nav_gym/envs/env.py", "docs/paper-notes.md", "pyproject.toml"} <= names
 
 
 @pytest.mark.parametrize("path", FILES, ids=lambda p: p.relative_to(ROOT).as_posix())

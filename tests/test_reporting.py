@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from rich.console import Console
 
-from nav_gym import episode_plot
-from nav_gym.eval_output import read_records
+from nav_gym.reporting import plots as episode_plot
+from nav_gym.evaluation.output import read_records
 from nav_gym.reporting import (
     MEAN_KEYS,
     RATE_KEYS,
@@ -26,7 +26,7 @@ from nav_gym.reporting import (
     write_json,
     write_video,
 )
-from nav_gym.statistics import bootstrap_mean_interval, wilson_interval
+from nav_gym.reporting.statistics import bootstrap_mean_interval, wilson_interval
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -345,7 +345,7 @@ def test_write_video_rejects_bad_input(tmp_path: Path, frames: Any, path: str, n
 
 
 def test_plot_episode_accepts_environment_obstacle_dicts(tmp_path: Path) -> None:
-    obstacles = pytest.importorskip("nav_gym.obstacles")
+    obstacles = pytest.importorskip("nav_gym.sim.obstacles")
     trace = make_trace()
     trace["obstacles"] = [
         obstacles.sphere((0.45, 0.05, 0.6), 0.05).as_dict(),

@@ -1,4 +1,4 @@
-"""An untrained residual agent is the reference, in training as in evaluation (agents.algorithms, observation,
+"""An untrained residual agent is the reference, in training as in evaluation (agents.rl.algorithms, observation,
 periodic_evaluation, relabelling, and train.py end to end)."""
 
 from __future__ import annotations
@@ -19,11 +19,11 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import nav_gym
-from agents.loading import load_trained_policy, make_env_id
-from agents.observation import FlatObservation, ObservationFlattener
-from agents.periodic_evaluation import PeriodicEvaluation, read_curve
-from agents.residual import APPLIED_ACTION_KEY, REFERENCE_KEY, ResidualActionWrapper
-from agents.sb3 import SACHyperparameters, TD3Hyperparameters, actor_output_layers, learner_env, make_model
+from agents.rl.loading import load_trained_policy, make_env_id
+from agents.rl.observation import FlatObservation, ObservationFlattener
+from agents.training.periodic_evaluation import PeriodicEvaluation, read_curve
+from agents.rl.residual import APPLIED_ACTION_KEY, REFERENCE_KEY, ResidualActionWrapper
+from agents.training.sb3 import SACHyperparameters, TD3Hyperparameters, actor_output_layers, learner_env, make_model
 
 REPO = Path(__file__).resolve().parents[1]
 STEPS = 20
@@ -69,8 +69,8 @@ def test_flat_observation_of_the_real_env_lies_in_its_space():
 
 # ---------------------------------------------------------------------------------------------- the goal gate
 def test_goal_gate_fades_the_residual_out_near_the_goal_and_loading_applies_it_too():
-    from agents.loading import TrainedPolicy
-    from agents.residual import goal_gate
+    from agents.rl.loading import TrainedPolicy
+    from agents.rl.residual import goal_gate
 
     env = ResidualActionWrapper(gym.make(nav_gym.ENV_ID, scenario="empty", max_episode_steps=5), scale=0.2,
                                 goal_gate_radius=0.1)
@@ -219,7 +219,7 @@ def test_curve_starts_at_step_zero_and_best_is_never_worse_than_step_zero(tmp_pa
 
 # ---------------------------------------------------------------------------------------------- HER relabelling
 def test_relabelling_recomputes_reference_action_and_residual_for_the_new_goal():
-    from agents.relabelling import ReferenceRelabellingHerBuffer
+    from agents.rl.relabelling import ReferenceRelabellingHerBuffer
 
     venv = _venv(observation="goal_dict")
     try:
@@ -236,7 +236,7 @@ def test_relabelling_recomputes_reference_action_and_residual_for_the_new_goal()
         a_ref, _ = reference.predict({k: obs[k] for k in ("observation", "achieved_goal", "desired_goal")})
         np.testing.assert_allclose(obs[REFERENCE_KEY], np.clip(a_ref, -1, 1), atol=1e-6)
         applied = np.stack([info[APPLIED_ACTION_KEY] for info in buffer.infos[batch_indices, env_indices]])
-        from agents.residual import DEFAULT_GOAL_GATE_RADIUS, goal_gate
+        from agents.rl.residual import DEFAULT_GOAL_GATE_RADIUS, goal_gate
 
         reach = 0.5 * goal_gate(obs, DEFAULT_GOAL_GATE_RADIUS)
         rebuilt = np.clip(obs[REFERENCE_KEY] + reach * samples.actions.numpy(), -1, 1)

@@ -1,4 +1,4 @@
-"""The reward (nav_gym.reward): v1's progress reward never pays for ending an episode by a collision or a boundary exit.
+"""The reward (nav_gym.envs.reward): v1's progress reward never pays for ending an episode by a collision or a boundary exit.
 
 The claim is checked on the environment's own ``compute_reward``: an episode that ends at step T by
 a collision (or a boundary exit) is compared with the same episode holding still from step T-1 to
@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 import nav_gym
-from nav_gym.config import SCENARIOS, EnvConfig
-from nav_gym.reward import PREVIOUS_GOAL_KEY, compute_reward
+from nav_gym.envs.config import SCENARIOS, EnvConfig
+from nav_gym.envs.reward import PREVIOUS_GOAL_KEY, compute_reward
 from nav_gym.versions import V0_SETTINGS
 
 GAMMAS = (0.9, 0.95, 0.99, 0.999)

@@ -8,7 +8,7 @@ import tempfile
 import pytest
 from stable_baselines3.common.logger import HumanOutputFormat
 
-from agents.sb3 import make_model
+from agents.training.sb3 import make_model
 from tests.test_residual_start import STEPS, _tiny, _venv
 
 

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from nav_gym.config import EnvConfig
-from nav_gym.env import RedundantArmNavEnv
-from nav_gym.obstacles import distance_to_point, sphere
-from nav_gym.scenes import (GOAL_MARGIN, MIN_GOAL_DISTANCE, SCENARIOS, START_CLEARANCE, TORUS_MAJOR_RADIUS,
+from nav_gym.envs.config import EnvConfig
+from nav_gym.envs.env import RedundantArmNavEnv
+from nav_gym.sim.obstacles import distance_to_point, sphere
+from nav_gym.sim.scenes import (GOAL_MARGIN, MIN_GOAL_DISTANCE, SCENARIOS, START_CLEARANCE, TORUS_MAJOR_RADIUS,
                             TORUS_MINOR_RADIUS, sample_scene, scenario)
 
 

@@ -9,11 +9,11 @@ import pybullet as p
 import pytest
 
 import nav_gym
-from nav_gym.config import EnvConfig
-from nav_gym.kinematics import KinematicModel
-from nav_gym.ray_sensor import RayFans, fibonacci_hemisphere
+from nav_gym.envs.config import EnvConfig
+from nav_gym.kinematics.model import KinematicModel
+from nav_gym.sensing.rays import RayFans, fibonacci_hemisphere
 from nav_gym.robots import ROBOTS
-from nav_gym.sensor_layout import covering_distance, farthest_point_cover, read_mesh_vertices
+from nav_gym.kinematics.layouts import covering_distance, farthest_point_cover, read_mesh_vertices
 
 SURFACE = {"sensor_layout": "surface", "n_sensors": 48, "rays_per_sensor": 16, "sensor_range_max": 0.25}
 """The surface layout's documented settings (README); r_s,min stays the default."""

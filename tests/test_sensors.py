@@ -8,13 +8,13 @@ import pytest
 from gymnasium import spaces
 
 import nav_gym
-from nav_gym.config import EnvConfig
-from nav_gym.kinematics import KinematicModel
-from nav_gym.obstacles import box, sphere
-from nav_gym.ray_sensor import RangeSensor, RayFans, fibonacci_sphere
+from nav_gym.envs.config import EnvConfig
+from nav_gym.kinematics.model import KinematicModel
+from nav_gym.sim.obstacles import box, sphere
+from nav_gym.sensing.rays import RangeSensor, RayFans, fibonacci_sphere
 from nav_gym.robots import ROBOTS
-from nav_gym.sensing_world import MAX_RAYS_PER_BATCH, SensingWorld
-from nav_gym.sensors import SENSOR_TYPES, Sensor
+from nav_gym.sensing.world import MAX_RAYS_PER_BATCH, SensingWorld
+from nav_gym.sensing.sensor import SENSOR_TYPES, Sensor
 
 
 class _World(SensingWorld):

@@ -10,13 +10,13 @@ import pybullet as p
 import pytest
 
 import nav_gym
-import nav_gym.sensing_world
-import nav_gym.sim
-from nav_gym.actuation import RiseController
-from nav_gym.obstacles import box, sphere
+import nav_gym.sensing.world
+import nav_gym.sim.simulation
+from nav_gym.control.actuation import RiseController
+from nav_gym.sim.obstacles import box, sphere
 from nav_gym.robots import ROBOTS
-from nav_gym.sensing_world import SensingWorld
-from nav_gym.sim import DynamicsParameters, Simulation
+from nav_gym.sensing.world import SensingWorld
+from nav_gym.sim.simulation import DynamicsParameters, Simulation
 from nav_gym.versions import V0_SETTINGS
 
 
@@ -38,8 +38,8 @@ def _rollout(env, seed, steps=12, scale=1.0):
 @pytest.mark.parametrize("robot", ["kuka_iiwa", "panda"])
 def test_same_seed_and_actions_give_the_same_rollout_whatever_ran_before(env_id, robot, monkeypatch):
     # A small rebuild threshold, so that the used environment's history crosses a full rebuild too.
-    monkeypatch.setattr(nav_gym.sim, "MAX_SHAPES_BEFORE_REBUILD", 25)
-    monkeypatch.setattr(nav_gym.sensing_world, "MAX_SHAPES_BEFORE_REBUILD", 25)
+    monkeypatch.setattr(nav_gym.sim.simulation, "MAX_SHAPES_BEFORE_REBUILD", 25)
+    monkeypatch.setattr(nav_gym.sensing.world, "MAX_SHAPES_BEFORE_REBUILD", 25)
     fresh = gym.make(env_id, robot=robot, scenario="cluttered")
     used = gym.make(env_id, robot=robot, scenario="cluttered")
     other = gym.make(env_id, robot=robot, scenario="shelf")
@@ -56,7 +56,7 @@ def test_same_seed_and_actions_give_the_same_rollout_whatever_ran_before(env_id,
         for seed in (7, 8):
             a, b = _rollout(fresh, seed), _rollout(used, seed)
             assert a.tobytes() == b.tobytes(), seed
-        assert used.unwrapped.sim._shapes_created < nav_gym.sim.MAX_SHAPES_BEFORE_REBUILD + 12
+        assert used.unwrapped.sim._shapes_created < nav_gym.sim.simulation.MAX_SHAPES_BEFORE_REBUILD + 12
     finally:
         for env in (fresh, used, other):
             env.close()

@@ -1,4 +1,4 @@
-"""Tests for nav_gym.statistics: Wilson and bootstrap intervals (SciPy) and our n = 0 and n = 1 conventions."""
+"""Tests for nav_gym.reporting.statistics: Wilson and bootstrap intervals (SciPy) and our n = 0 and n = 1 conventions."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from nav_gym.statistics import bootstrap_mean_interval, wilson_interval
+from nav_gym.reporting.statistics import bootstrap_mean_interval, wilson_interval
 
 
 def wilson_by_hand(successes: int, n: int, confidence: float) -> tuple[float, float]:

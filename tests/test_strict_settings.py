@@ -9,12 +9,12 @@ import pytest
 
 import nav_gym
 from nav_gym import cli
-from nav_gym.actuation import PDController
-from nav_gym.config import MAX_SETTLE_STEPS, EnvConfig, parse_setting
-from nav_gym.obstacles import sphere
+from nav_gym.control.actuation import PDController
+from nav_gym.envs.config import MAX_SETTLE_STEPS, EnvConfig, parse_setting
+from nav_gym.sim.obstacles import sphere
 from nav_gym.robots import get_robot
-from nav_gym.sim import DynamicsParameters, Simulation
-from nav_gym.stability import MAX_MARGIN, inner_loop_margin
+from nav_gym.sim.simulation import DynamicsParameters, Simulation
+from nav_gym.control.stability import MAX_MARGIN, inner_loop_margin
 
 
 @pytest.mark.parametrize("field", ["randomize_dynamics", "terminate_on_collision"])

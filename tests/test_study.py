@@ -14,12 +14,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.study import METHODS, StudyConfig, Task, is_done, plan
-from agents.study_report import (NO_REFERENCE_SUCCESS, go_no_go, source_commit, steps_to_reach,
+from agents.study.config import METHODS, StudyConfig, Task, is_done, plan
+from agents.study.report import (NO_REFERENCE_SUCCESS, go_no_go, source_commit, steps_to_reach,
                                  steps_to_reach_reference)
-from agents.study_tasks import WORK_PREFIX, commit, curve_rows, execute
-from nav_gym.evaluation import DEFAULT_SEED
-from nav_gym.statistics import wilson_interval
+from agents.study.tasks import WORK_PREFIX, commit, curve_rows, execute
+from nav_gym.evaluation.evaluator import DEFAULT_SEED
+from nav_gym.reporting.statistics import wilson_interval
 
 TINY = dict(settings=("sparse",), methods=("reference", "residual_sac"), seeds=(0,), timesteps=120,
             eval_episodes=2, curve_every=60, curve_episodes=1, max_episode_steps=10,
@@ -30,7 +30,7 @@ TINY = dict(settings=("sparse",), methods=("reference", "residual_sac"), seeds=(
 
 
 def test_default_study_is_issue_8s_and_its_runs_parse_as_train_py_arguments():
-    from agents.train_args import parse_argv
+    from agents.training.settings import parse_argv
 
     config = StudyConfig()
     tasks = plan(config)
@@ -69,7 +69,7 @@ def test_a_bad_study_field_is_a_value_error_naming_it(field, value):
 
 
 def test_train_arguments_that_train_py_cannot_parse_stop_the_study_before_it_starts(tmp_path):
-    from agents.study_run import run_study
+    from agents.study.run import run_study
 
     config = StudyConfig(**{**TINY, "train_args": "--no-such-option 3"})
     with pytest.raises(ValueError, match="train_args: train.py rejects them: Unrecognized options: --no-such-option"):
@@ -188,7 +188,7 @@ def _text_files(folder: Path) -> list[Path]:
 
 
 def test_two_run_study_lands_its_results_and_a_resume_skips_the_finished_run(ray_two_cpus, tmp_path, capsys):
-    from agents.study_run import run_study
+    from agents.study.run import run_study
 
     out = tmp_path / "study"
     config = StudyConfig(**{**TINY, "video": True})
@@ -277,7 +277,7 @@ def test_two_run_study_lands_its_results_and_a_resume_skips_the_finished_run(ray
 def test_a_failing_task_is_retried_once_reported_and_the_study_goes_on(ray_two_cpus, tmp_path, capsys):
     import subprocess
 
-    from agents.study_run import run_study
+    from agents.study.run import run_study
 
     def git(*args: str) -> str:
         return subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True, text=True).stdout
@@ -310,7 +310,7 @@ def test_a_failing_task_is_retried_once_reported_and_the_study_goes_on(ray_two_c
 
 
 def test_a_failure_is_logged_without_its_traceback_and_machine_paths():
-    from agents.study_run import portable_failure
+    from agents.study.run import portable_failure
 
     failure = {"label": "a/b", "attempt": 2, "retried": False, "traceback": "Traceback ... /srv/x.py",
                "error": "SetupError: no saved model at '/tmp/nav_gym_study_1_x/model/model.zip' (see /a/b.txt); 2/3"}
@@ -319,7 +319,7 @@ def test_a_failure_is_logged_without_its_traceback_and_machine_paths():
 
 
 def test_a_task_that_fails_once_succeeds_on_its_retry(ray_two_cpus, tmp_path):
-    from agents.study_ray import schedule
+    from agents.study.scheduling import schedule
 
     marker = tmp_path / "attempted"
 
@@ -338,7 +338,7 @@ def test_a_task_that_fails_once_succeeds_on_its_retry(ray_two_cpus, tmp_path):
 
 
 def test_portable_command_writes_paths_under_the_root_relative_and_keeps_the_rest(tmp_path):
-    from agents.study_run import portable_command
+    from agents.study.run import portable_command
 
     inside = tmp_path / "results" / "comparison"
     outside = Path("/elsewhere/study")
@@ -348,7 +348,7 @@ def test_portable_command_writes_paths_under_the_root_relative_and_keeps_the_res
 
 
 def test_study_walls_counts_a_killed_invocation_up_to_its_last_event(tmp_path):
-    from agents.study_report import study_walls
+    from agents.study.report import study_walls
 
     events = [
         {"at": "2026-01-01T10:00:00+00:00", "event": "start"},
@@ -367,7 +367,7 @@ def test_study_walls_counts_a_killed_invocation_up_to_its_last_event(tmp_path):
 def test_source_commit_is_the_last_code_commit_marked_dirty_only_by_uncommitted_source(tmp_path, monkeypatch):
     import subprocess
 
-    from agents import study_report
+    from agents.study import report as study_report
 
     def git(*args):
         subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *args], cwd=tmp_path, check=True,
@@ -398,7 +398,7 @@ def test_source_commit_is_the_last_code_commit_marked_dirty_only_by_uncommitted_
 
 
 def test_run_time_model_keeps_measured_cells_and_scales_the_rest_by_method_and_setting():
-    from agents.study_run import run_seconds_model
+    from agents.study.run import run_seconds_model
 
     # Exactly multiplicative walls: sac runs take 100 s on a and 200 s on b, td3 300 s on a.
     seconds = run_seconds_model({("sac", "a"): [90.0, 100.0, 110.0], ("sac", "b"): [200.0], ("td3", "a"): [300.0]})
@@ -409,7 +409,7 @@ def test_run_time_model_keeps_measured_cells_and_scales_the_rest_by_method_and_s
 
 
 def test_estimate_prints_one_line_per_method_and_setting_from_the_finished_runs(tmp_path):
-    from agents.study_run import estimate
+    from agents.study.run import estimate
 
     config = StudyConfig(**{**TINY, "settings": ("sparse", "cluttered"), "methods": ("residual_sac", "pure_sac"),
                             "timesteps": 3600})

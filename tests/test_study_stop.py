@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from agents.study_tasks import WORK_PREFIX, remove_orphaned_work_folders
+from agents.study.tasks import WORK_PREFIX, remove_orphaned_work_folders
 from subprocess_env import default_sigint, python_env
 
 pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads the process tree from /proc")
@@ -62,7 +62,7 @@ def _alive(pids: set[int]) -> set[int]:
 def test_a_signal_stops_the_study_logs_it_and_leaves_no_ray_process(tmp_path, signum):
     out = tmp_path / "study"
     # One run long enough to be under way when the signal comes.
-    argv = [sys.executable, "-m", "agents.study_cli", "--settings", "sparse", "--methods", "residual_sac",
+    argv = [sys.executable, "-m", "agents.study.compare", "--settings", "sparse", "--methods", "residual_sac",
             "--seeds", "0", "--timesteps", "100000", "--eval-episodes", "1", "--curve-episodes", "1",
             "--max-episode-steps", "10", "--no-video", "--cpus", "1", "--out", str(out)]
     driver = subprocess.Popen(argv, cwd=tmp_path, env=python_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
@@ -98,7 +98,7 @@ def test_a_signal_stops_the_study_logs_it_and_leaves_no_ray_process(tmp_path, si
 def test_interrupt_on_stop_signals_raises_once_keeps_an_ignored_sigint_and_restores_the_handlers():
     import os
 
-    from agents.signals import StopSignal, interrupt_on_stop_signals
+    from agents.training.signals import StopSignal, interrupt_on_stop_signals
 
     before = signal.getsignal(signal.SIGTERM)
     sigint_before = signal.signal(signal.SIGINT, signal.SIG_IGN)  # as under nohup ... &

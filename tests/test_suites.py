@@ -1,4 +1,4 @@
-"""nav_gym.suites: the suites as data agree with the environment and with the committed reference results."""
+"""nav_gym.evaluation.suites: the suites as data agree with the environment and with the committed reference results."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from nav_gym.config import SCENARIOS, EnvConfig
-from nav_gym.suites import REFERENCE_SUITE, SETTINGS, Suite, setting
+from nav_gym.envs.config import SCENARIOS, EnvConfig
+from nav_gym.evaluation.suites import REFERENCE_SUITE, SETTINGS, Suite, setting
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -40,7 +40,7 @@ def test_every_committed_reference_suite_run_is_one_of_the_reference_suite():
 
 def test_the_reference_suite_script_reads_the_suite_from_the_package():
     script = (ROOT / "scripts" / "reference_suite.sh").read_text()
-    assert "from nav_gym.suites import REFERENCE_SUITE" in script
+    assert "from nav_gym.evaluation.suites import REFERENCE_SUITE" in script
     assert "kuka_iiwa panda" not in script and "no_null_space no_obstacles" not in script
 
 

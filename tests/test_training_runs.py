@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 import nav_gym
-from agents.loading import load_trained_policy, run_files
+from agents.rl.loading import load_trained_policy, run_files
 from subprocess_env import REPO, default_sigint, python_env
 
 N = 7
@@ -109,8 +109,6 @@ def test_load_trained_policy_missing_files(trained_run, tmp_path):
 
 
 def test_evaluate_cli_runs_a_trained_policy(trained_run, tmp_path):
-    if not (REPO / "nav_gym" / "cli.py").exists():
-        pytest.skip("nav_gym/cli.py (the nav-gym command) does not exist yet")
     out, _ = trained_run
     result = subprocess.run([sys.executable, "-m", "nav_gym.cli", "evaluate", "--policy", str(out), "--episodes", "1",
                              "--scenario", "sparse", "--no-video", "--no-plots", "--quiet", "--out",
@@ -193,7 +191,7 @@ def test_ctrl_c_saves_a_loadable_checkpoint(tmp_path):
 
 def test_every_algorithm_of_the_registry_builds_from_its_dataclass_alone():
     """make_model and pure_rl_hyperparameters read the algorithm from its dataclass, no name switch."""
-    from agents.hyperparameters import HYPERPARAMETERS, PURE_RL_DEFAULTS, pure_rl_hyperparameters
+    from agents.rl.hyperparameters import HYPERPARAMETERS, PURE_RL_DEFAULTS, pure_rl_hyperparameters
 
     for name, cls in HYPERPARAMETERS.items():
         pure = pure_rl_hyperparameters(name)

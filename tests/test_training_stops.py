@@ -78,7 +78,7 @@ class _Training:
 
 
 def _resume_steps(run: Path) -> int:
-    from agents.run_dir import model_steps
+    from agents.rl.run_files import model_steps
 
     return model_steps(str(run / "model.zip"))
 
@@ -91,7 +91,7 @@ def test_sigterm_to_the_main_process_saves_a_resumable_checkpoint(tmp_path):
     code, err = run.finish()
     assert code == 143, err[-3000:]
     assert "SIGTERM: interrupted at" in err
-    from agents.loading import load_trained_policy
+    from agents.rl.loading import load_trained_policy
 
     (checkpoint,) = sorted((out / "checkpoints").glob("model_*_steps.zip"))
     steps = int(checkpoint.stem.split("_")[1])
@@ -213,7 +213,7 @@ def test_an_unresumable_directory_is_refused_in_one_line(tmp_path, capsys, make,
 
 
 def test_unresumable_reasons(tmp_path):
-    from agents.run_dir import describe_unresumable
+    from agents.rl.run_files import describe_unresumable
 
     assert "no such run directory" in describe_unresumable(str(tmp_path / "none"))
     (tmp_path / "a").mkdir()
@@ -228,8 +228,8 @@ def test_unresumable_reasons(tmp_path):
 
 
 def test_atomic_write_keeps_the_old_file_when_the_writer_fails(tmp_path):
-    from agents.checkpoints import atomic_write, remove_temporaries
-    from agents.run_dir import resume_candidates
+    from agents.training.checkpoints import atomic_write, remove_temporaries
+    from agents.rl.run_files import resume_candidates
 
     target = tmp_path / "model.zip"
     target.write_bytes(b"old")
@@ -253,8 +253,8 @@ def test_atomic_write_keeps_the_old_file_when_the_writer_fails(tmp_path):
 
 
 def test_buffer_size_defaults_to_the_run_length():
-    from agents.train_args import Train
-    from agents.training import _hyperparameters
+    from agents.training.settings import Train
+    from agents.training.run import _hyperparameters
 
     assert _hyperparameters(Train(total_timesteps=300)).buffer_size == 300
     big = _hyperparameters(Train(total_timesteps=10**7))

@@ -1,0 +1,107 @@
+"""``nav-gym compare``: run the comparison study (issue 8) on Ray, on this machine or on a cluster.
+
+Examples::
+
+    nav-gym compare --dry-run                                 # the plan, what is done, the cost estimate
+    nav-gym compare --out results/comparison                  # the study; stop it any time, rerun to resume
+    nav-gym compare --address auto --out results/comparison   # the same study on a running Ray cluster
+    nav-gym compare --settings sparse --methods reference residual_sac --seeds 0 --timesteps 2000 \\
+        --eval-episodes 5 --out /tmp/smoke                    # a smoke run
+
+(``nav-gym-compare ...`` and ``python -m agents.study.compare ...`` are the same command.) Without
+``--address`` a local Ray instance with one CPU per core (``--cpus`` to change it) runs one task
+per CPU. Exit status: 0 every task done, 1 some task failed twice (the report covers the rest),
+2 bad arguments, 130 stopped by SIGINT (Ctrl-C), 143 by SIGTERM: either cancels the running
+tasks, logs the stop and shuts the local Ray instance down.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import signal
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Annotated, Any
+
+import tyro
+
+from agents.study.config import StudyConfig
+from nav_gym.cli.settings import CommandError
+
+__all__ = ["Compare", "main"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Compare:
+    """Run the comparison study: train the learned methods, evaluate every method, report (stop it at any
+    moment; the same command resumes it)."""
+
+    study: Annotated[StudyConfig, tyro.conf.OmitArgPrefixes] = StudyConfig()
+    """The study (its defaults are issue 8's)."""
+    out: Path = Path("results/comparison")
+    """Study folder: finished tasks found there are skipped."""
+    address: str | None = None
+    """Ray cluster to run on ("auto": the one this machine belongs to); default: a local instance."""
+    cpus: int | None = None
+    """CPUs of the local Ray instance (default: every core)."""
+    dry_run: bool = False
+    """Print the plan and its cost estimate; run nothing."""
+    git_commit: bool = False
+    """Commit each task's results to git as it lands (models and logs stay out: .gitignore)."""
+    replace_unreproduced: bool = False
+    """A finished run whose model a video needs is rerun; if the rerun does not reproduce its held-out
+    episodes, replace the run with it (its result.json keeps the replaced figures) instead of failing."""
+
+    def run(self, process: bool = False) -> int:
+        """Runs (or with --dry-run plans) the study; returns 0, or 1 if some task failed twice."""
+        from agents.study.run import run_study
+
+        try:
+            if self.cpus is not None and self.cpus < 1:
+                raise ValueError(f"--cpus must be an integer >= 1, got {self.cpus}")
+            failed = run_study(self.study, self.out, command=["nav-gym", "compare", *self.argv()],
+                               address=self.address, num_cpus=self.cpus, dry_run=self.dry_run,
+                               git_commit=self.git_commit, replace_unreproduced=self.replace_unreproduced)
+        except ValueError as error:
+            raise CommandError(str(error)) from None
+        except KeyboardInterrupt as stop:
+            from agents.training.signals import exit_code, ignore_stop_signals
+
+            if process:  # the process exits next: a signal pressed again must not turn that into a traceback
+                ignore_stop_signals()
+            print("nav-gym compare: stopped; finished tasks are kept, run the same command again to resume",
+                  file=sys.stderr)
+            return exit_code(getattr(stop, "signum", signal.SIGINT))
+        return 1 if failed else 0
+
+    def argv(self) -> list[str]:
+        """Returns the options that differ from the defaults, as the command line that asks for this study."""
+        return [*_options(self.study, StudyConfig()), *_options(self, Compare(), skip=("study",))]
+
+
+def _options(chosen: Any, defaults: Any, skip: Sequence[str] = ()) -> list[str]:
+    argv: list[str] = []
+    for field in dataclasses.fields(chosen):
+        value = getattr(chosen, field.name)
+        if field.name in skip or value == getattr(defaults, field.name):
+            continue
+        flag = f"--{field.name.replace('_', '-')}"
+        if isinstance(value, bool):
+            argv.append(flag if value else f"--no-{flag[2:]}")
+        elif isinstance(value, tuple):
+            argv += [flag, *map(str, value)]
+        else:
+            argv += [flag, str(value)]
+    return argv
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``nav-gym-compare``: runs ``nav-gym compare`` with `argv` (default: ``sys.argv[1:]``)."""
+    from agents.cli import main as nav_gym
+
+    return nav_gym(["compare", *(sys.argv[1:] if argv is None else argv)], process=argv is None)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

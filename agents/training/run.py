@@ -1,0 +1,291 @@
+"""``nav-gym train`` (``python train.py``): train a residual (or pure) RL policy on nav_gym with
+stable-baselines3. Its options are :class:`agents.training.settings.Train`.
+
+Examples::
+
+    nav-gym train                                            # SAC residual on the reference, sparse scenario
+    nav-gym train --algo td3 --scenario cluttered --n-envs 2 --total-timesteps 300000
+    nav-gym train --no-residual --algo ppo                   # pure RL, same agent on the unwrapped env
+    nav-gym train --resume runs/sac_residual_sparse_kuka_iiwa_seed0 --total-timesteps 400000
+
+A run directory (``--out-dir``) receives ``config.json`` (the whole config, also printed),
+TensorBoard logs (``tb/``), checkpoints (``checkpoints/``), the best model by periodic
+evaluation (``best/``, history in ``eval/evaluations.npz``) and, at the end, ``model.zip``,
+``vecnormalize.pkl`` and (SAC/TD3) ``replay_buffer.pkl`` (layout: :mod:`agents.rl.run_files`).
+``agents.rl.loading.load_trained_policy(<run dir>)`` rebuilds the policy from these files.
+
+Stops lose nothing (``agents/training/checkpoints.py``, ``agents/training/signals.py``, ``agents/training/resume.py``): files
+are written to a temporary name and renamed; SIGINT and SIGTERM end training at the next step and
+save a checkpoint (a second signal waits for the save); ``--resume DIR`` continues the newest saved
+model (or restarts a run stopped before its first checkpoint) to the run's own target, writing
+nothing until it has loaded, and refills a missing replay buffer first (a warm-up).
+
+Bad arguments print one line on stderr and exit with code 2; SIGINT exits with 130, SIGTERM with 143.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import sys
+from typing import Any
+
+from agents.training.settings import OFF_POLICY_ONLY, PPO_ONLY, RUN_FIELDS, Train, canonical_env, upgrade_saved_args
+from nav_gym.cli.settings import CommandError, env_settings
+from nav_gym.envs.config import EnvConfig
+
+__all__ = ["main", "run"]
+
+
+# ---------------------------------------------------------------------------------------------- settings
+def _env_kwargs(args: Train) -> dict[str, Any]:
+    """Returns the gym.make kwargs of the run (EnvConfig fields + max_episode_steps), validated."""
+    from nav_gym.envs.config import SCENARIOS
+    from nav_gym.robots import ROBOTS
+
+    if args.scenario not in SCENARIOS:
+        raise CommandError(f"--scenario must be one of {list(SCENARIOS)}, got {args.scenario!r}")
+    if args.robot not in ROBOTS:
+        raise CommandError(f"--robot must be one of {sorted(ROBOTS)}, got {args.robot!r}")
+    extra = env_settings(args.env)
+    for key in ("robot", "scenario", "max_episode_steps"):
+        if key in extra:
+            raise CommandError(f"--env must not set {key!r}: use --{key.replace('_', '-')}")
+    kwargs = {"robot": args.robot, "scenario": args.scenario, **extra}
+    try:
+        EnvConfig(**kwargs)
+    except (TypeError, ValueError) as e:
+        raise CommandError(f"--env: {e}") from None
+    return {**kwargs, "max_episode_steps": args.max_episode_steps}
+
+
+def _hyperparameters(args: Train) -> Any:
+    """Returns the algorithm's hyperparameter dataclass (residual or pure-RL defaults) with the overrides of ``args``."""
+    from agents.training.sb3 import HYPERPARAMETERS, pure_rl_hyperparameters
+
+    overrides: dict[str, Any] = {}
+    for name in ("learning_rate", "gamma", "batch_size", "net_arch", "learning_starts", "buffer_size",
+                 "n_steps", "n_epochs", "her", "observation", "n_step_return", "critic_burn_in_until",
+                 "actor_learning_rate_factor"):
+        value = getattr(args, name)
+        if value is None:
+            continue
+        off_policy = HYPERPARAMETERS[args.algo].off_policy
+        if (name in OFF_POLICY_ONLY and not off_policy) or (name in PPO_ONLY and off_policy):
+            which = [n for n, hp in HYPERPARAMETERS.items() if hp.off_policy == (name in OFF_POLICY_ONLY)]
+            raise CommandError(f"--{name.replace('_', '-')} applies to {' and '.join(which)} only")
+        overrides[name] = tuple(value) if name == "net_arch" else value
+    if overrides.get("her") and "observation" not in overrides:
+        overrides["observation"] = "goal_dict"  # HER relabels the Dict's desired_goal
+    if overrides.get("observation") == "goal_dict" and "n_step_return" not in overrides:
+        overrides["n_step_return"] = 1
+    if args.algo != "ppo" and args.buffer_size is None:  # sized to the run: a 300-step run needs no 300k buffer
+        overrides["buffer_size"] = min(HYPERPARAMETERS[args.algo]().buffer_size, args.total_timesteps)
+    try:
+        hp = HYPERPARAMETERS[args.algo](**overrides) if args.residual else \
+            pure_rl_hyperparameters(args.algo, **overrides)
+    except (TypeError, ValueError) as e:
+        raise CommandError(f"hyperparameters: {e}") from None
+    if getattr(hp, "her", False) and hp.learning_starts < args.n_envs * args.max_episode_steps:
+        raise CommandError(f"--learning-starts must be >= n_envs * max_episode_steps = "
+                           f"{args.n_envs * args.max_episode_steps} with HER (it cannot sample before the first "
+                           f"episodes end), got {hp.learning_starts}; or pass --no-her")
+    return hp
+
+
+def _observation_mode(hp: Any) -> str:
+    """Returns how the learner sees the env: the hyperparameters' ``observation`` (PPO: the Dict)."""
+    return getattr(hp, "observation", "goal_dict")
+
+
+def _normalize(args: Train, hp: Any) -> bool:
+    """Returns whether the run uses VecNormalize: --normalize, else on for the Dict observation only."""
+    return args.normalize if args.normalize is not None else _observation_mode(hp) == "goal_dict"
+
+
+def _validate(args: Train) -> None:
+    """Raises CommandError for a bad argument that does not depend on other files."""
+    from agents.rl.hyperparameters import HYPERPARAMETERS
+
+    if args.algo not in HYPERPARAMETERS:
+        raise CommandError(f"--algo must be one of {list(HYPERPARAMETERS)}, got {args.algo!r}")
+    for name in ("total_timesteps", "n_envs", "max_episode_steps", "eval_episodes", "torch_threads"):
+        value = getattr(args, name)
+        if value <= 0:
+            raise CommandError(f"--{name.replace('_', '-')} must be > 0, got {value}")
+    for name in ("eval_freq", "checkpoint_freq"):
+        value = getattr(args, name)
+        if value < 0:
+            raise CommandError(f"--{name.replace('_', '-')} must be >= 0, got {value}")
+    from nav_gym.evaluation.evaluator import DEFAULT_SEED
+
+    highest = args.seed + 10_000 + max(args.eval_episodes, 1)
+    if args.seed < 0 or highest >= DEFAULT_SEED:
+        raise CommandError(f"--seed must be in [0, {DEFAULT_SEED - 10_000 - max(args.eval_episodes, 1) - 1}] so that "
+                           f"training never uses the evaluation seeds (>= {DEFAULT_SEED}), got {args.seed}")
+    if args.residual:
+        from agents.rl.residual import validate_goal_gate_radius, validate_scale
+
+        try:
+            validate_scale(args.residual_scale)
+        except ValueError:
+            raise CommandError(f"--residual-scale must be a finite number > 0, got {args.residual_scale}") from None
+        try:
+            validate_goal_gate_radius(args.goal_gate_radius)
+        except ValueError:
+            raise CommandError(f"--goal-gate-radius must be a finite number >= 0 (m), got {args.goal_gate_radius}") \
+                from None
+
+
+# ---------------------------------------------------------------------------------------------- main
+def main(argv: list[str] | None = None) -> int:
+    """Runs ``nav-gym train`` with `argv` (default: ``sys.argv[1:]``); returns the exit code (0 done, 2 bad
+    arguments, 130 SIGINT, 143 SIGTERM). ``python train.py`` is this function."""
+    from agents.cli import main as nav_gym
+
+    return nav_gym(["train", *(sys.argv[1:] if argv is None else argv)], process=argv is None)
+
+
+def run(args: Train, process: bool = False) -> int:
+    """Trains the run `args` asks for; returns the exit code. Raises CommandError for a bad argument.
+    `process`: the command is the process (after a stop, further signals are ignored until it exits)."""
+    from agents.rl import run_files as layout
+    from agents.training.resume import ResumeError, adopt_saved, resume_source
+    from agents.training.signals import StopSignals
+
+    _validate(args)
+    args = dataclasses.replace(args, env=canonical_env(args.env))  # one spelling, as config.json keeps it
+    saved_config = resume_dir = None
+    candidates: list[tuple[int, str]] = []
+    if args.resume is not None:
+        try:
+            resume_dir, saved_config, candidates = resume_source(args.resume)
+        except ResumeError as e:
+            raise CommandError(str(e)) from None
+        try:
+            args = adopt_saved(args, upgrade_saved_args(saved_config.get("args", {})), Train(), RUN_FIELDS)
+        except ResumeError as e:
+            raise CommandError(str(e)) from None
+        _validate(args)
+        if args.out_dir is None:
+            args = dataclasses.replace(args, out_dir=resume_dir)
+    env_kwargs = _env_kwargs(args)
+    hp = _hyperparameters(args)
+    out_dir = args.out_dir if args.out_dir is not None else \
+        layout.default_run_dir(args.algo, args.residual, args.scenario, args.robot, args.seed)
+    same_run = resume_dir is not None and os.path.abspath(out_dir) == resume_dir
+    if layout.holds_run(out_dir) and not same_run:
+        raise CommandError(f"--out-dir {out_dir!r} already holds a run (config.json, model.zip, checkpoints/ or "
+                           "best/): choose another directory, or continue it with --resume")
+    args = dataclasses.replace(args, out_dir=out_dir)
+    with StopSignals(ignore_after_stop=process) as signals:
+        try:
+            return _train(args, env_kwargs, hp, saved_config, candidates, same_run, signals)
+        except ResumeError as e:
+            raise CommandError(str(e)) from None
+        except KeyboardInterrupt:
+            print("\ninterrupted before training started: nothing was saved", file=sys.stderr)
+            return 128 + (signals.received or 2)
+
+
+def _train(args: Train, env_kwargs: dict[str, Any], hp: Any, saved_config: dict[str, Any] | None,
+           candidates: list[tuple[int, str]], same_run: bool, signals: Any) -> int:
+    """Builds or loads the model, then (only then) writes config.json and trains; returns the exit code."""
+    import torch
+
+    from agents.rl import run_files as layout
+    from agents.training.checkpoints import AtomicCheckpointCallback, atomic_write_json, remove_temporaries, save_checkpoint
+    from agents.rl.loading import make_env_id
+    from agents.training.resume import load_newest, restore_buffer, run_config
+    from agents.training.sb3 import make_callbacks, make_model, make_training_venv, make_vec_normalize
+    from agents.training.signals import StopTrainingOnSignal, exit_code
+    from stable_baselines3.common.callbacks import CallbackList
+
+    torch.set_num_threads(args.torch_threads)
+    observation = _observation_mode(hp)
+    normalize = _normalize(args, hp)
+    out_dir = args.out_dir
+    resuming = saved_config is not None
+    tensorboard_log = os.path.join(out_dir, layout.TENSORBOARD) if args.tensorboard else None
+    learner = dict(residual=args.residual, scale=args.residual_scale, observation=observation,
+                   goal_gate_radius=args.goal_gate_radius)
+    venv = make_training_venv(env_kwargs, args.n_envs, args.seed, **learner)
+    eval_env = None
+    resumed_from = None
+    try:
+        if candidates:
+            model, files, venv = load_newest(candidates, venv, algorithm=args.algo, residual=args.residual,
+                                             normalize=normalize,
+                                             normalize_reward=hp.normalize_reward, tensorboard_log=tensorboard_log,
+                                             verbose=args.verbose)
+            restore_buffer(model, files, max(getattr(hp, "learning_starts", 0), getattr(hp, "batch_size", 0)))
+            resumed_from = files.model
+            print(f"resuming {files.model} at {model.num_timesteps} steps")
+        else:
+            if resuming:
+                print("the run stopped before its first checkpoint: starting it again from step 0 with its settings")
+            if normalize:
+                venv = make_vec_normalize(venv, hp.normalize_reward, hp.gamma)
+            model = make_model(args.algo, venv, hp, residual=args.residual, seed=args.seed,
+                               tensorboard_log=tensorboard_log, verbose=args.verbose)
+        if getattr(model, "replay_buffer", None) is not None:
+            hp = dataclasses.replace(hp, buffer_size=int(model.buffer_size))
+        remaining = args.total_timesteps - model.num_timesteps
+        if remaining <= 0:
+            print(f"the run is at {model.num_timesteps} >= --total-timesteps {args.total_timesteps} steps: "
+                  "nothing to train (give a larger --total-timesteps to continue it)")
+            return 0
+
+        # The resume has succeeded: from here on the run directory changes.
+        os.makedirs(out_dir, exist_ok=True)
+        remove_temporaries(out_dir)
+        config = run_config(args, env_kwargs, hp, saved_config, resumed_from, same_run, make_env_id())
+        config.update(normalize=normalize, observation=observation,
+                      goal_gate_radius=args.goal_gate_radius if args.residual else 0.0)
+        atomic_write_json(os.path.join(out_dir, layout.CONFIG_NAME), config)
+        print(json.dumps(config, indent=2))
+
+        if args.eval_freq > 0:
+            eval_env = make_training_venv(env_kwargs, 1, args.seed + 10_000, **learner)
+            if normalize:
+                eval_env = make_vec_normalize(eval_env, False, hp.gamma, training=False)
+                eval_env.obs_rms = venv.obs_rms  # the training statistics, shared (VecNormalize does not sync them)
+        eval_seeds = [args.seed + 10_000 + i for i in range(args.eval_episodes)]
+        callbacks = [make_callbacks(out_dir, eval_env, eval_freq=args.eval_freq, eval_seeds=eval_seeds,
+                                    verbose=args.verbose)]
+        if args.checkpoint_freq > 0:
+            callbacks.append(AtomicCheckpointCallback(
+                out_dir, max(args.checkpoint_freq // args.n_envs, 1), shield=signals, verbose=args.verbose,
+                save_replay_buffer=args.save_replay_buffer and args.checkpoint_replay_buffer))
+        callbacks.append(StopTrainingOnSignal(signals))
+        try:
+            with signals.training():
+                model.learn(total_timesteps=remaining, callback=CallbackList(callbacks),
+                            progress_bar=args.progress_bar, reset_num_timesteps=not candidates,
+                            tb_log_name=args.algo)
+        except (EOFError, BrokenPipeError, ConnectionResetError):
+            if not signals.stop_requested:  # a worker died on its own: a real error
+                raise
+        if signals.stop_requested:
+            with signals.deferred():
+                files = save_checkpoint(model, out_dir, final=False, save_replay_buffer=args.save_replay_buffer)
+            name = "SIGTERM" if signals.received == 15 else "SIGINT"
+            print(f"\n{name}: interrupted at {model.num_timesteps} steps: saved {files.model} "
+                  f"(continue with --resume {out_dir})", file=sys.stderr)
+            return exit_code(signals.received)
+        with signals.deferred():
+            files = save_checkpoint(model, out_dir, final=True, save_replay_buffer=args.save_replay_buffer)
+        print(f"done: {model.num_timesteps} steps; saved {files.model}")
+        return 0
+    finally:
+        for env in (venv, eval_env):
+            if env is not None:
+                try:
+                    env.close()
+                except Exception:  # noqa: BLE001  (workers may already be gone)
+                    pass
+
+
+if __name__ == "__main__":
+    sys.exit(main())

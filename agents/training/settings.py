@@ -1,0 +1,196 @@
+"""The options of ``nav-gym train`` (``python train.py``): the :class:`Train` command, and the translation of
+the older spellings of its arguments, so that a run or a study task recorded with them compares equal.
+
+Environment settings are ``--env KEY=VALUE`` (repeatable, :func:`nav_gym.cli.settings.parse_env_setting`);
+booleans are ``--flag`` / ``--no-flag``. Runs recorded before that (``config.json``'s ``args``, a
+study's ``train_argv``) wrote ``--env-kwargs '{json}'`` and ``--her True``: :func:`upgrade_argv`
+and :func:`upgrade_saved_args` translate them, and :func:`canonical_env` writes a set of
+settings one way only, so equal settings compare equal whatever their spelling.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Sequence
+from typing import Any, ClassVar
+
+import tyro
+
+from agents.rl.residual import DEFAULT_GOAL_GATE_RADIUS, DEFAULT_RESIDUAL_SCALE
+from nav_gym.cli.settings import EnvSettings, env_settings
+from nav_gym.envs.config import EnvConfig
+from nav_gym.envs.env import DEFAULT_MAX_EPISODE_STEPS
+
+__all__ = ["Train", "RUN_FIELDS", "canonical_env", "upgrade_argv", "upgrade_saved_args", "parse_argv",
+           "settings_of", "OFF_POLICY_ONLY", "PPO_ONLY"]
+
+@dataclasses.dataclass
+class Train:
+    """Train a residual (a = clip(a_ref + scale * a_res, -1, 1)) or pure RL policy on NavGym/RedundantArmNav-v1."""
+
+    algo: str = "sac"
+    """Algorithm: a name of agents.rl.hyperparameters.HYPERPARAMETERS (sac, td3, ppo; defaults from rl-baselines3-zoo)."""
+    residual: bool = True
+    """Learn a residual on top of the reference controller (--no-residual: pure RL on the unwrapped env)."""
+    residual_scale: float = DEFAULT_RESIDUAL_SCALE
+    """Scale of the residual (> 0): at most this fraction of the action range is added to a_ref."""
+    goal_gate_radius: float = DEFAULT_GOAL_GATE_RADIUS
+    """Residual runs: the residual fades out linearly within this distance (m) of the goal, so the goal stays an
+    equilibrium (0: no gate; agents/rl/residual.py)."""
+    scenario: str = EnvConfig.scenario
+    """Scenario of the environment (nav_gym.envs.config.SCENARIOS)."""
+    robot: str = EnvConfig.robot
+    """Robot (nav_gym.robots.ROBOTS)."""
+    max_episode_steps: int = DEFAULT_MAX_EPISODE_STEPS
+    """Time limit of an episode in control steps (the env id's default; at 25 Hz, 25 steps = 1 s)."""
+    env: EnvSettings = ()
+    """A further environment setting KEY=VALUE (an EnvConfig field), repeatable, e.g. --env n_sensors=6."""
+    total_timesteps: int = 200_000
+    """Total env steps of the run; with --resume, the total including the steps already done."""
+    n_envs: int = 1
+    """Parallel envs: SubprocVecEnv when > 1, DummyVecEnv when 1."""
+    seed: int = 0
+    """Seed of the model and of the training envs (env i gets seed + i; the eval env seed + 10000); kept below
+    nav_gym.evaluation.evaluator.DEFAULT_SEED - 10001 so training never meets the evaluation suite's seeds."""
+    out_dir: str | None = None
+    """Run directory (default runs/<algo>_<residual|pure>_<scenario>_<robot>_seed<seed>; with --resume, the resumed run's)."""
+    eval_freq: int = 10_000
+    """Evaluate at step 0 and every this many env steps on a separate env (curve in eval/curve.csv); keep the
+    best model, never worse than the step-0 policy (0: never)."""
+    eval_episodes: int = 20
+    """Episodes per periodic evaluation (the same seeds each time: seed + 10000 + i)."""
+    checkpoint_freq: int = 50_000
+    """Save a checkpoint every this many env steps (0: never)."""
+    actor_learning_rate_factor: float | None = None
+    """SAC/TD3 residual runs: override the actor's learning rate as a fraction of --learning-rate."""
+    critic_burn_in_until: int | None = None
+    """SAC/TD3: override the env step until which only the critic learns (actor and entropy coefficient frozen)."""
+    observation: str | None = None
+    """SAC/TD3: override the learner's observation: flat (n-step returns) or goal_dict (the Dict, for HER)."""
+    n_step_return: int | None = None
+    """SAC/TD3: override n of the n-step returns (flat observation)."""
+    normalize: tyro.conf.DisallowNone[bool | None] = None
+    """VecNormalize the observations (all keys but reference_action); default: on for the Dict observation (as the
+    zoo does for Fetch/PandaReach) and PPO, off for the flat one, which is already scaled by its bounds."""
+    her: tyro.conf.DisallowNone[bool | None] = None
+    """SAC/TD3: HER replay buffer ("future", 4 goals, copy_info_dict; a residual run's relabelled samples get the
+    reference action of their goal); implies --observation goal_dict. Default off."""
+    learning_rate: float | None = None
+    """Override the algorithm's learning rate."""
+    gamma: float | None = None
+    """Override the algorithm's discount factor."""
+    batch_size: int | None = None
+    """Override the algorithm's minibatch size."""
+    net_arch: tuple[int, ...] | None = None
+    """Override the hidden layer widths of actor and critic, e.g. --net-arch 64 64."""
+    learning_starts: int | None = None
+    """SAC/TD3: override the number of random steps before learning starts."""
+    buffer_size: int | None = None
+    """SAC/TD3: override the replay buffer size (transitions)."""
+    n_steps: int | None = None
+    """PPO: override the rollout length per env."""
+    n_epochs: int | None = None
+    """PPO: override the epochs per update."""
+    save_replay_buffer: bool = True
+    """SAC/TD3: save the replay buffer with the final model and the Ctrl-C checkpoint (for --resume)."""
+    checkpoint_replay_buffer: bool = False
+    """SAC/TD3: also save the replay buffer with every periodic checkpoint (large: buffer_size x ~2.3 kB)."""
+    resume: str | None = None
+    """Continue a run: its directory or a model .zip in it (settings left at their defaults are taken from it)."""
+    progress_bar: bool = True
+    """Show SB3's progress bar."""
+    tensorboard: bool = True
+    """Write TensorBoard logs to <out_dir>/tb."""
+    torch_threads: int = 1
+    """torch.set_num_threads: 1 is fastest for these small networks on a shared machine."""
+    verbose: int = 1
+    """SB3 verbosity (0, 1, 2)."""
+
+    handles_stop_signals: ClassVar[bool] = True
+    """SIGINT/SIGTERM end training at the next step with a checkpoint (agents.training.signals), not a KeyboardInterrupt."""
+
+    def run(self, process: bool = False) -> int:
+        """Trains (:func:`agents.training.run.run`); `process`: the command is the process, which exits next."""
+        from agents.training.run import run
+
+        return run(self, process)
+
+
+RUN_FIELDS = ("algo", "residual", "residual_scale", "goal_gate_radius", "scenario", "robot", "max_episode_steps",
+              "env",
+              "n_envs", "normalize", "her", "observation", "n_step_return", "critic_burn_in_until",
+              "actor_learning_rate_factor", "learning_rate",
+              "gamma", "batch_size", "net_arch", "learning_starts", "buffer_size", "n_steps", "n_epochs")
+"""Fields that define a run: on --resume they must equal the saved run's (or be left at their defaults)."""
+
+OFF_POLICY_ONLY = ("learning_starts", "buffer_size", "her", "observation", "n_step_return", "critic_burn_in_until",
+                    "actor_learning_rate_factor")
+PPO_ONLY = ("n_steps", "n_epochs")
+"""Hyperparameter overrides that apply to SAC and TD3 only, to PPO only."""
+
+
+_TRISTATE_FLAGS = tuple(f.name for f in dataclasses.fields(Train) if "DisallowNone" in str(f.type))
+"""Booleans that default to None (decided by the run: --normalize) and were once written --name True|False|None."""
+
+
+def canonical_env(settings: dict[str, Any] | Sequence[str]) -> tuple[str, ...]:
+    """Returns environment settings (a dict, or KEY=VALUE texts) as KEY=JSON texts sorted by key: one spelling
+    per set of settings (``n_sensors=6`` and ``n_sensors=6.0`` stay different; ``[0.9,1.1]`` and ``[0.9, 1.1]`` do not)."""
+    values = settings if isinstance(settings, dict) else env_settings(settings)
+    return tuple(f"{key}={json.dumps(values[key])}" for key in sorted(values))
+
+
+def upgrade_argv(argv: Sequence[str]) -> list[str]:
+    """Returns train arguments with the older spellings translated: ``--env-kwargs JSON`` becomes one
+    ``--env KEY=VALUE`` per field, ``--her True|False`` (every boolean that defaults to None) ``--her`` /
+    ``--no-her``, and ``--her None`` nothing."""
+    argv, out, i = list(argv), [], 0
+    flags = {f"--{name.replace('_', '-')}" for name in _TRISTATE_FLAGS}
+    while i < len(argv):
+        token = argv[i]
+        name, sep, inline = token.partition("=")
+        value = inline if sep else (argv[i + 1] if i + 1 < len(argv) else None)
+        step = 1 if sep else 2
+        if name == "--env-kwargs" and value is not None:
+            try:
+                fields = json.loads(value)
+            except json.JSONDecodeError:
+                fields = None
+            if isinstance(fields, dict):
+                out += [part for text in canonical_env(fields) for part in ("--env", text)]
+                i += step
+                continue
+        if name in flags and value in ("True", "False", "None"):
+            out += [] if value == "None" else [name if value == "True" else f"--no-{name[2:]}"]
+            i += step
+            continue
+        out.append(token)
+        i += 1
+    return out
+
+
+def upgrade_saved_args(saved: dict[str, Any]) -> dict[str, Any]:
+    """Returns a run's saved ``args`` (config.json) with an older ``env_kwargs`` JSON text as ``env``."""
+    saved = dict(saved)
+    if "env_kwargs" in saved and "env" not in saved:
+        text = saved.pop("env_kwargs")
+        try:
+            fields = json.loads(text) if isinstance(text, str) else text
+        except json.JSONDecodeError:
+            fields = None
+        if isinstance(fields, dict):
+            saved["env"] = list(canonical_env(fields))
+    return saved
+
+
+def parse_argv(argv: Sequence[str]) -> Train:
+    """Returns the Train command of `argv` (older spellings accepted; SystemExit from tyro for a bad argument)."""
+    return tyro.cli(Train, args=upgrade_argv(argv))
+
+
+def settings_of(argv: Sequence[str]) -> dict[str, Any]:
+    """Returns what `argv` asks train for, as JSON types with the environment settings in canonical form: two
+    argument lists that ask for the same run give equal dicts, whatever their spelling or order."""
+    train = parse_argv(argv)
+    return json.loads(json.dumps({**dataclasses.asdict(train), "env": list(canonical_env(train.env))}))

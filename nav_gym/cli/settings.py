@@ -1,0 +1,49 @@
+"""The one syntax of environment settings on the command line, and the error every command raises for a
+bad argument.
+
+Every command that takes environment settings takes them as ``--env KEY=VALUE`` (repeatable, the
+:data:`EnvSettings` option type), typed by :func:`parse_env_setting` (through
+:func:`nav_gym.envs.config.parse_setting`, the same typing the environment's own settings use).
+A :class:`CommandError` is reported by :func:`nav_gym.cli.dispatch.run_commands` as one line on
+stderr naming the parameter, with exit status 2.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import Annotated, Any
+
+import tyro
+
+from nav_gym.envs.config import parse_setting
+
+__all__ = ["EnvSettings", "CommandError", "parse_env_setting", "env_settings"]
+
+EnvSettings = Annotated[tuple[str, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="KEY=VALUE")]
+"""The type of an ``--env`` option: KEY=VALUE texts, repeatable; :func:`env_settings` types them."""
+
+
+class CommandError(ValueError):
+    """A bad argument: reported as one line on stderr naming the parameter, exit status 2."""
+
+
+def parse_env_setting(text: str) -> tuple[str, Any]:
+    """Returns (key, value) of a ``KEY=VALUE`` setting, typed by :func:`nav_gym.envs.config.parse_setting`
+    (JSON if it parses, lists as tuples; a bool setting from true/false/1/0/yes/no/on/off).
+
+    Raises CommandError naming ``--env`` for text that is not KEY=VALUE or a bool that means nothing.
+    """
+    key, sep, raw = str(text).partition("=")
+    key = key.strip()
+    if not sep or not key.isidentifier():
+        raise CommandError(f"--env expects KEY=VALUE (e.g. sensor_noise_std=0.01), got {text!r}")
+    try:
+        return key, parse_setting(key, raw)
+    except ValueError as error:
+        raise CommandError(f"--env {text}: {error}") from None
+
+
+def env_settings(texts: Iterable[str]) -> dict[str, Any]:
+    """Returns the settings of repeated ``--env KEY=VALUE`` texts as a dict (a later KEY wins)."""
+    return dict(parse_env_setting(text) for text in texts)
+
