@@ -48,4 +48,7 @@ def worker() -> None:
 
 
 if __name__ == "__main__":
+    if sys.argv[1:]:  # it takes no arguments: its job comes on stdin
+        print(f"usage: python scripts/bench_panda_gym_worker.py < job\n\n{__doc__}")
+        sys.exit(0 if sys.argv[1:] in (["-h"], ["--help"]) else 2)
     worker()

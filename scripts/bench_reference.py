@@ -27,7 +27,9 @@ import io
 import json
 import os
 import pstats
+import sys
 import time
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np

@@ -1,6 +1,7 @@
 """Writes tests/golden/*.csv: the reference's episodes.csv on fixed seeds, kept from before a refactor.
 
-    python scripts/make_golden.py
+    python scripts/make_golden.py                 # regenerates tests/golden/
+    python scripts/make_golden.py --out /tmp/g    # writes the same files elsewhere (to compare)
 
 tests/test_golden.py replays the same cases and requires the same records, so a change that is
 meant to move code without changing behaviour proves it. Regenerate only for a change that is
@@ -9,11 +10,13 @@ meant to move results, and say so in its commit message.
 
 from __future__ import annotations
 
+import argparse
 import csv
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
-from nav_gym.evaluation.evaluator import evaluate
+from nav_gym.evaluation import evaluate
 from nav_gym.versions import V0_SETTINGS
 
 GOLDEN = Path(__file__).resolve().parents[1] / "tests" / "golden"
@@ -35,18 +38,24 @@ def run(name: str) -> list[dict]:
     return records
 
 
-def main() -> int:
-    GOLDEN.mkdir(parents=True, exist_ok=True)
+def main(argv: Sequence[str] | None = None) -> int:
+    # argparse, not a dataclass: tests/test_golden.py loads this file as a module outside sys.modules
+    parser = argparse.ArgumentParser(description="Regenerate the golden episodes (the reference's records on fixed "
+                                                 "seeds) that tests/test_golden.py replays.")
+    parser.add_argument("--out", type=Path, default=GOLDEN, help="folder the CSV files are written to "
+                                                                 "(default: tests/golden)")
+    args = parser.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
     for name in CASES:
         records = run(name)
-        path = GOLDEN / f"{name}.csv"
+        path = args.out / f"{name}.csv"
         tmp = path.with_suffix(".tmp")
         with open(tmp, "w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=list(records[0]))
             writer.writeheader()
             writer.writerows(records)
         tmp.replace(path)
-        print(f"{path.relative_to(GOLDEN.parents[1])}: {len(records)} episodes")
+        print(f"{path}: {len(records)} episodes")
     return 0
 
 

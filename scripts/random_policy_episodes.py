@@ -1,4 +1,5 @@
-"""How long episodes of a uniformly random policy last, and how they end (issue 9's torque-mode check).
+"""How long episodes of a uniformly random policy last, and how they end: the torque mode's check (random
+actions must not end every episode at once).
 
 Usage: python scripts/random_policy_episodes.py [--env-id NavGym/RedundantArmNav-v1]
        [--env control_mode=torque] [--scenario sparse] [--episodes 20] [--steps 50] [--robots kuka_iiwa panda]
@@ -27,7 +28,7 @@ class Args:
     env_id: str = "NavGym/RedundantArmNav-v1"
     """Env id."""
     env: EnvSettings = ("control_mode=torque",)
-    """An environment setting KEY=VALUE, repeatable (default: torque control, issue 9's check)."""
+    """An environment setting KEY=VALUE, repeatable (default: torque control, the torque mode's check)."""
     scenario: str = "sparse"
     """Scenario."""
     episodes: int = 20

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue figures for the reference controller (with its named deviations), the controller exactly
+# The figures of the reference controller (with its named deviations), the controller exactly
 # as printed, and the two ablations: 100 seeded episodes per scenario (seeds 100000-100099), both
 # robots, on the current env id (nav_gym.ENV_ID, e.g. v1). Writes
 # results/reference_suite/<version>/<robot>/<policy>/
@@ -11,6 +11,13 @@
 #   default; name some to run only those) and its episodes (the default). SCENARIOS="empty sparse"
 #   in the environment restricts the scenarios.
 set -euo pipefail
+usage() { sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//'; }
+case "${1:-}" in
+  -h|--help) usage; exit 0 ;;
+esac
+for count in "${1:-1}" "${2:-1}"; do
+  [[ "$count" =~ ^[1-9][0-9]*$ ]] || { echo "reference_suite.sh: episodes and workers must be integers >= 1, got '$count' (--help)" >&2; exit 2; }
+done
 python=${PYTHON:-python}
 suite() { "$python" -c "from nav_gym.evaluation.suites import REFERENCE_SUITE, setting; s = REFERENCE_SUITE; $1"; }
 episodes="${1:-$(suite 'print(s.episodes)')}"

@@ -1,0 +1,114 @@
+"""Every script in scripts/ runs: its --help prints its usage and exits 0 without doing its work, and the
+cheapest real mode of each script that has one of a few seconds runs to its end."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from subprocess_env import python_env
+
+REPO = Path(__file__).resolve().parents[1]
+SCRIPTS = sorted(p for p in (REPO / "scripts").iterdir() if p.suffix in (".py", ".sh"))
+
+
+def _run(script: Path, *args: str, cwd: Path = REPO, env: dict | None = None, stdin: str | None = None,
+         timeout: float = 300) -> subprocess.CompletedProcess:
+    command = ["bash", str(script)] if script.suffix == ".sh" else [sys.executable, str(script)]
+    return subprocess.run([*command, *args], cwd=cwd, env=env or {**python_env(), "PYTHON": sys.executable},
+                          input=stdin, capture_output=True, text=True, timeout=timeout)
+
+
+def _digest(folder: Path) -> str:
+    return hashlib.sha256(b"".join(p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file())).hexdigest()
+
+
+def test_every_script_is_covered():
+    assert {p.name for p in SCRIPTS} == {
+        "bench_panda_gym.py", "bench_panda_gym_worker.py", "bench_reference.py", "bench_training.py", "go_no_go.py",
+        "make_golden.py", "random_policy_episodes.py", "reference_suite.sh", "reproduce_study_runs.py",
+        "suite_table.py", "tune_inner_loop.py"}, "a new script needs its --help and real-mode checks here"
+
+
+@pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.name)
+def test_help_prints_the_usage_and_does_nothing_else(script):
+    golden, results = _digest(REPO / "tests" / "golden"), _digest(REPO / "results")
+    result = _run(script, "--help", timeout=120)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "usage" in result.stdout.lower() or script.stem in result.stdout, result.stdout[:500]
+    assert _digest(REPO / "tests" / "golden") == golden and _digest(REPO / "results") == results
+
+
+def test_reference_suite_refuses_a_count_that_is_no_number():
+    result = _run(REPO / "scripts" / "reference_suite.sh", "many")
+    assert result.returncode == 2 and "episodes and workers must be integers >= 1, got 'many'" in result.stderr
+
+
+@pytest.mark.parametrize("args", [
+    ("bench", "--observations", "5", "--calls", "20", "--repeats", "1", "--top", "3"),
+    ("sweep", "--episodes", "1", "--robots", "kuka_iiwa", "--scenarios", "empty"),
+], ids=["bench", "sweep"])
+def test_bench_reference_runs(args):
+    result = _run(REPO / "scripts" / "bench_reference.py", *args)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert ("us of CPU per call" if args[0] == "bench" else "success 1/1") in result.stdout, result.stdout[-2000:]
+
+
+def test_bench_training_runs():
+    result = _run(REPO / "scripts" / "bench_training.py", "--processes", "1", "--warmup", "20", "--steps", "20",
+                  "--batch-size", "16", "--net-arch", "16", "16")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "steps/s" in result.stdout, result.stdout[-2000:]
+
+
+def test_random_policy_episodes_runs():
+    result = _run(REPO / "scripts" / "random_policy_episodes.py", "--episodes", "1", "--steps", "5", "--robots",
+                  "kuka_iiwa")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "kuka_iiwa" in result.stdout, result.stdout[-2000:]
+
+
+def test_tune_inner_loop_runs():
+    result = _run(REPO / "scripts" / "tune_inner_loop.py", "--robots", "panda", "--seeds", "1", "--tasks", "hold",
+                  "--margin-samples", "10", "--physics-frequency", "500", "--armature", "0.1")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "hold" in result.stdout, result.stdout[-2000:]
+
+
+def test_bench_panda_gym_worker_steps_nav_gym():
+    job = '{"kind": "nav_gym", "env_id": "NavGym/RedundantArmNav-v1", "env": {"scenario": "empty"}}\n5\nquit\n'
+    result = _run(REPO / "scripts" / "bench_panda_gym_worker.py", stdin=job)
+    assert result.returncode == 0, result.stderr[-3000:]
+    (line,) = [line for line in result.stdout.splitlines() if line.startswith("RESULT")]
+    wall, cpu = map(float, line.split()[1:])
+    assert wall > 0 and cpu > 0
+
+
+def test_suite_table_collects_a_suite(tmp_path):
+    suite = tmp_path / "v1"
+    shutil.copytree(REPO / "results" / "reference_suite" / "v1", suite)
+    (suite / "table.md").unlink(missing_ok=True)
+    result = _run(REPO / "scripts" / "suite_table.py", str(suite))
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert (suite / "table.md").read_text().strip() and "reference" in result.stdout
+
+
+def test_reference_suite_runs_one_episode_per_robot(tmp_path):
+    """In a scratch folder, with `nav-gym` on PATH the way an install puts it (the checkout's entry point)."""
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    shim = bin_dir / "nav-gym"
+    shim.write_text(f'#!/bin/sh\nexec "{sys.executable}" -m agents.cli "$@"\n')
+    shim.chmod(0o755)
+    env = {**python_env(), "PYTHON": sys.executable, "PATH": f"{bin_dir}{os.pathsep}{os.environ['PATH']}",
+           "SCENARIOS": "empty"}
+    result = _run(REPO / "scripts" / "reference_suite.sh", "1", "1", "no_obstacles", cwd=tmp_path, env=env)
+    assert result.returncode == 0, result.stderr[-3000:]
+    runs = sorted((tmp_path / "results" / "reference_suite").glob("*/*/no_obstacles/run.json"))
+    assert len(runs) == 2 and all((run.parent / "episodes.csv").is_file() for run in runs)
