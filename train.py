@@ -1,4 +1,4 @@
-"""``python train.py``: ``nav-gym train`` from a checkout, the same command (:mod:`agents.training.run`).
+"""``python train.py``: ``nav-gym train`` from a checkout, the same command (:func:`agents.cli.train_main`).
 
 Examples::
 
@@ -13,7 +13,7 @@ Examples::
 
 import sys
 
-from agents.training.run import main
+from agents.cli import train_main as main
 
 __all__ = ["main"]
 

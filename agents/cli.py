@@ -1,7 +1,7 @@
 """``nav-gym``: the command line, one entry point with four subcommands (tyro).
 
 * ``nav-gym evaluate``: a policy on a fixed suite of seeded episodes (:class:`nav_gym.cli.evaluate.Evaluate`);
-* ``nav-gym train``: a residual or pure RL policy (:class:`agents.training.settings.Train`; ``python train.py`` is the same);
+* ``nav-gym train``: a residual or pure RL policy (:class:`Train`; ``python train.py`` is the same);
 * ``nav-gym compare``: the comparison study on Ray (:class:`agents.study.compare.Compare`);
 * ``nav-gym bench``: throughput of the environment (:class:`nav_gym.cli.bench.Bench`).
 
@@ -11,33 +11,58 @@ line on stderr naming it and exits with status 2; Ctrl-C exits with 130, SIGTERM
 
 This module is the top of the dependency chain (nav_gym <- baselines <- agents <- this): the
 environment's own commands live in :mod:`nav_gym.cli`, which never imports the packages above it,
-and this module adds the two that need them. Each command's module is imported only when it is
-run or its options are listed, so ``nav-gym evaluate`` does not load SB3.
+and this module adds the two that need them. Training and the study load SB3, torch and Ray only
+when they run, so ``nav-gym evaluate`` and ``--help`` do not.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from collections.abc import Sequence
+from typing import ClassVar
 
-__all__ = ["commands", "main"]
+from agents.study.compare import Compare
+from agents.training.settings import TrainSettings
+from nav_gym.cli import Bench, Evaluate, run_commands
+
+__all__ = ["Train", "commands", "main", "train_main", "compare_main"]
+
+
+@dataclasses.dataclass
+class Train(TrainSettings):
+    """Train a residual (a = clip(a_ref + scale * a_res, -1, 1)) or pure RL policy on NavGym/RedundantArmNav-v1."""
+
+    handles_stop_signals: ClassVar[bool] = True
+    """SIGINT/SIGTERM end training at the next step with a checkpoint (agents.training.signals), not a KeyboardInterrupt."""
+
+    def run(self, process: bool = False) -> int:
+        """Trains with these settings (:func:`agents.training.run.train`); `process`: the command is the process,
+        which exits next."""
+        from agents.training.run import train  # SB3 and torch load when a run starts
+
+        return train(self, process)
 
 
 def commands() -> dict[str, type]:
     """Returns every ``nav-gym`` command by name, in the order ``nav-gym --help`` lists them."""
-    from agents.study.compare import Compare
-    from agents.training.settings import Train
-    from nav_gym import cli
-
-    env_commands = cli.commands()
-    return {"evaluate": env_commands["evaluate"], "train": Train, "compare": Compare, "bench": env_commands["bench"]}
+    return {"evaluate": Evaluate, "train": Train, "compare": Compare, "bench": Bench}
 
 
 def main(argv: Sequence[str] | None = None, process: bool | None = None) -> int:
     """Runs ``nav-gym`` with `argv` (default: ``sys.argv[1:]``); returns the exit status."""
-    from nav_gym.cli.dispatch import run_commands
-
     return run_commands(commands(), argv, process=process)
+
+
+def train_main(argv: Sequence[str] | None = None) -> int:
+    """``python train.py``: runs ``nav-gym train`` with `argv` (default: ``sys.argv[1:]``); returns the exit code
+    (0 done, 2 bad arguments, 130 SIGINT, 143 SIGTERM)."""
+    return main(["train", *(sys.argv[1:] if argv is None else argv)], process=argv is None)
+
+
+def compare_main(argv: Sequence[str] | None = None) -> int:
+    """``nav-gym-compare``: runs ``nav-gym compare`` with `argv` (default: ``sys.argv[1:]``)."""
+    return main(["compare", *(sys.argv[1:] if argv is None else argv)], process=argv is None)
 
 
 if __name__ == "__main__":  # python -m agents.cli: run the imported module, whose classes the commands share

@@ -21,8 +21,10 @@ import importlib.machinery
 import sys
 import types
 import warnings
+from collections.abc import Callable
+from typing import Any
 
-__all__ = ["MOVED", "install"]
+__all__ = ["MOVED", "MOVED_NAMES", "install", "moved_names"]
 
 MOVED: dict[str, str] = {
     "nav_gym.env": "nav_gym.envs.env",
@@ -80,6 +82,13 @@ MOVED: dict[str, str] = {
 }
 """Old module path -> the module that holds its code now."""
 
+MOVED_NAMES: dict[str, dict[str, str]] = {
+    "agents.training": {"main": "agents.cli.train_main"},
+    "agents.training.settings": {"Train": "agents.training.settings.TrainSettings (the command: agents.cli.Train)"},
+    "agents.study.compare": {"main": "agents.cli.compare_main"},
+}
+"""Module -> {a name it no longer has: where that is now}, for the names code imported from the old paths."""
+
 
 def _importer_stacklevel() -> int:
     """Returns the warnings stacklevel of the code that imports: the first frame outside this module and the
@@ -126,6 +135,19 @@ class _MovedFinder(importlib.abc.MetaPathFinder):
                   ) -> importlib.machinery.ModuleSpec | None:
         new = MOVED.get(fullname)
         return None if new is None else importlib.machinery.ModuleSpec(fullname, _Alias(new))
+
+
+def moved_names(module: str) -> Callable[[str], Any]:
+    """Returns the module ``__getattr__`` of `module` that answers a name of :data:`MOVED_NAMES` with an
+    ImportError naming its new place (``from agents.training import main`` says where ``main`` went)."""
+    moved = MOVED_NAMES[module]
+
+    def __getattr__(name: str) -> Any:
+        if name in moved:
+            raise ImportError(f"{module}.{name} is now {moved[name]}")
+        raise AttributeError(f"module {module!r} has no attribute {name!r}")
+
+    return __getattr__
 
 
 def install() -> None:

@@ -1,5 +1,5 @@
 """The nav-gym command: four tyro subcommands on one entry point, one --env syntax, train.py the same entry,
-and the study's finished tasks still done when their arguments are spelled the new way."""
+and the study's finished tasks still done when their arguments were recorded in an older spelling."""
 
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ def _ours(text: str) -> list[str]:
 def test_nav_gym_has_the_four_subcommands_in_one_entry_point():
     assert tuple(cli.commands()) == COMMANDS
     text = (REPO / "pyproject.toml").read_text()
-    assert 'nav-gym = "agents.cli:main"' in text and 'nav-gym-compare = "agents.study.compare:main"' in text
+    assert 'nav-gym = "agents.cli:main"' in text and 'nav-gym-compare = "agents.cli:compare_main"' in text
 
 
 @pytest.mark.parametrize("command", COMMANDS)
@@ -62,9 +62,8 @@ def test_booleans_are_plain_flags(capsys):
 
 def test_train_py_and_nav_gym_train_are_the_same_entry():
     import train
-    from agents.training import run as training
 
-    assert train.main is training.main
+    assert train.main is cli.train_main
     script, command = _run("train.py", "--help"), _run("-m", "agents.cli", "train", "--help")
     assert script.returncode == command.returncode == 0
     assert _ours(script.stdout) == _ours(command.stdout)
@@ -81,6 +80,8 @@ def test_train_py_and_nav_gym_train_are_the_same_entry():
     (["train", "--env", "randomize_dynamics=maybe"], "nav-gym train: error: --env randomize_dynamics=maybe: "
                                                      "randomize_dynamics must be true or false"),
     (["compare", "--cpus", "0", "--dry-run"], "nav-gym compare: error: --cpus must be an integer >= 1, got 0"),
+    (["compare", "--git-commit", "--dry-run"], "nav-gym compare: error: --git-commit is not supported: nav-gym compare "
+                                               "writes results and leaves version control to you"),
 ])
 def test_bad_input_is_one_line_naming_the_parameter(argv, message, capsys, tmp_path):
     assert cli.main([*argv, *(["--out", str(tmp_path / "out")] if argv[0] in ("evaluate", "compare") else [])]) == 2
@@ -102,16 +103,16 @@ def test_a_value_the_parser_refuses_exits_2_naming_the_parameter(argv, message, 
 def test_every_env_option_is_parsed_by_the_same_function(monkeypatch):
     """evaluate, bench and train declare --env with one type and read it through nav_gym.cli.settings.env_settings."""
     from agents.training import run as training
-    from agents.training.settings import Train
+    from agents.training.settings import TrainSettings
     from nav_gym.cli import bench
 
-    for command in (env_cli.Evaluate, bench.Bench, Train):
+    for command in (env_cli.Evaluate, bench.Bench, TrainSettings, cli.Train):
         (field,) = [f for f in dataclasses.fields(command) if f.name == "env"]
         assert field.type == "EnvSettings", command
     assert bench.env_settings is env_cli.env_settings is training.env_settings
     seen = []
     monkeypatch.setattr(training, "env_settings", lambda texts: seen.append(tuple(texts)) or {})
-    training._env_kwargs(Train(env=("n_sensors=6",)))
+    training._env_kwargs(TrainSettings(env=("n_sensors=6",)))
     assert seen == [("n_sensors=6",)]
 
 
@@ -142,27 +143,51 @@ def test_the_older_spellings_ask_for_the_same_run():
 
 
 def test_a_study_task_recorded_with_env_kwargs_is_still_done(tmp_path):
-    """A finished task whose result.json holds the older train_argv (--env-kwargs '{...}') counts as done;
-    one recorded with other settings is still refused."""
+    """A finished task whose result.json holds train arguments (``train_argv``) in the older spelling
+    (--env-kwargs '{...}') counts as done; one recorded with other settings is still refused."""
     from agents.study.config import StudyConfig, is_done, plan
+    from agents.training.settings import command_line, settings_from_json
 
     config = StudyConfig(settings=("cluttered_noisy",), methods=("residual_sac",), seeds=(0,), timesteps=300)
     (task,) = plan(config)
-    assert "--env-kwargs" not in task.spec["train_argv"] and "--env" in task.spec["train_argv"]
-    old = json.loads(json.dumps(task.spec))
-    argv = old["train_argv"]
+    settings = settings_from_json(task.spec["train"])
+    assert settings.env == ("sensor_dropout=0.05", "sensor_noise_std=0.01")
+    argv = command_line(settings)
     first = argv.index("--env")
     fields = dict(text.split("=") for text in argv[first + 1::2][:2])
-    old["train_argv"] = argv[:first] + ["--env-kwargs", json.dumps({k: float(v) for k, v in fields.items()})] + \
-        argv[first + 4:]
+    argv = argv[:first] + ["--env-kwargs", json.dumps({k: float(v) for k, v in fields.items()})] + argv[first + 4:]
+    old = {key: value for key, value in task.spec.items() if key != "train"}
+    old["train_argv"] = argv
     folder = tmp_path / task.directory
     folder.mkdir(parents=True)
     (folder / "result.json").write_text(json.dumps({"spec": old}))
     assert is_done(tmp_path, task)
-    old["train_argv"] = [*old["train_argv"], "--learning-rate", "0.001"]
+    old["train_argv"] = [*argv, "--learning-rate", "0.001"]
     (folder / "result.json").write_text(json.dumps({"spec": old}))
     with pytest.raises(ValueError, match="made with other settings"):
         is_done(tmp_path, task)
+
+
+def test_the_committed_study_runs_are_done_for_the_default_study():
+    """results/comparison recorded each run's train arguments; the plan's typed settings ask for the same runs."""
+    from agents.study.config import StudyConfig, is_done, plan
+
+    out = REPO / "results" / "comparison"
+    runs = [task for task in plan(StudyConfig()) if task.seed is not None
+            and (out / task.directory / "result.json").is_file()]
+    assert runs, "results/comparison holds no finished run"
+    assert all("train_argv" in json.loads((out / t.directory / "result.json").read_text())["spec"] for t in runs)
+    assert all(is_done(out, task) for task in runs)
+
+
+def test_typed_train_settings_round_trip_through_json_and_their_command_line():
+    from agents.training.settings import TrainSettings, command_line, parse_argv, settings_from_json, settings_json
+
+    settings = TrainSettings(algo="td3", residual=False, env=("n_sensors=6",), net_arch=(64, 64), her=True,
+                             learning_rate=0.001)
+    assert settings_from_json(json.loads(json.dumps(settings_json(settings)))) == settings
+    assert parse_argv(command_line(settings)) == settings
+    assert command_line(TrainSettings()) == []
 
 
 def test_a_resumed_run_saved_with_env_kwargs_keeps_its_settings():
@@ -197,9 +222,7 @@ def test_the_packages_never_import_the_top_level_scripts():
 def test_a_study_refuses_train_args_in_an_older_spelling_before_it_starts(tmp_path):
     """Older spellings are read back from finished tasks only; a new run gets what train itself parses."""
     from agents.study.config import StudyConfig
-    from agents.study.run import run_study
 
-    config = StudyConfig(settings=("sparse",), methods=("residual_sac",), seeds=(0,), timesteps=300,
-                         train_args="--her True")
-    with pytest.raises(ValueError, match="train.py rejects them: Unrecognized options: True"):
-        run_study(config, tmp_path / "study", command=["nav-gym", "compare"], dry_run=True)
+    with pytest.raises(ValueError, match="train_args: train.py rejects them: Unrecognized options: True"):
+        StudyConfig(settings=("sparse",), methods=("residual_sac",), seeds=(0,), timesteps=300,
+                    train_args="--her True")

@@ -23,6 +23,7 @@ def _file_of(module: str) -> Path:
     return ROOT / (module.replace(".", "/") + ".py")
 
 
+@pytest.mark.filterwarnings("ignore::DeprecationWarning")  # the alias warns; test_an_old_path_warns_once checks it
 @pytest.mark.parametrize("old", sorted(MOVED))
 def test_an_old_path_is_gone_and_imports_as_its_new_module(old):
     new = MOVED[old]
@@ -87,3 +88,16 @@ def test_public_names():
     from nav_gym.sim.simulation import Simulation as SimulationClass
 
     assert evaluate is evaluator_evaluate and Simulation is SimulationClass
+
+
+@pytest.mark.parametrize("module, name, new", [
+    ("agents.training", "main", "agents.cli.train_main"),
+    ("agents.training.settings", "Train", "agents.training.settings.TrainSettings"),
+    ("agents.study.compare", "main", "agents.cli.compare_main"),
+    ("agents.train_args", "Train", "agents.training.settings.TrainSettings"),  # through the old module path
+])
+def test_a_moved_name_fails_naming_its_new_place(module, name, new):
+    with pytest.raises(ImportError, match=f"is now {new}"):
+        exec(f"from {module} import {name}", {})
+    with pytest.raises(AttributeError):
+        getattr(importlib.import_module(module), "no_such_name")

@@ -7,7 +7,7 @@ from nav_gym.envs.config import EnvConfig
 from nav_gym.envs.env import RedundantArmNavEnv
 from nav_gym.sim.obstacles import distance_to_point, sphere
 from nav_gym.sim.scenes import (GOAL_MARGIN, MIN_GOAL_DISTANCE, SCENARIOS, START_CLEARANCE, TORUS_MAJOR_RADIUS,
-                            TORUS_MINOR_RADIUS, sample_scene, scenario)
+                                TORUS_MINOR_RADIUS, sample_scene, scenario)
 
 
 @pytest.fixture(scope="module", params=["kuka_iiwa", "panda"])

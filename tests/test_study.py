@@ -29,8 +29,8 @@ TINY = dict(settings=("sparse",), methods=("reference", "residual_sac"), seeds=(
 # ---------------------------------------------------------------------------------------------- the study as data
 
 
-def test_default_study_is_issue_8s_and_its_runs_parse_as_train_py_arguments():
-    from agents.training.settings import parse_argv
+def test_the_default_study_and_its_runs_typed_settings():
+    from agents.training.settings import settings_from_json
 
     config = StudyConfig()
     tasks = plan(config)
@@ -42,14 +42,14 @@ def test_default_study_is_issue_8s_and_its_runs_parse_as_train_py_arguments():
         (s, m, k) for s in ("cluttered", "shelf", "sparse") for m in ("residual_sac", "pure_sac", "residual_td3")
         for k in (0, 1, 2)}
     # The built-in evaluations come first, then whole methods in the order of config.methods, so that a study
-    # cut short at a session's end holds every setting of residual SAC before any run of the others.
+    # cut short holds every setting of residual SAC before any run of the others.
     assert tasks[:len(builtins)] == builtins
     assert [t.method for t in runs] == sorted((t.method for t in runs), key=config.methods.index)
     for task in tasks:
         assert task.spec["robot"] == "kuka_iiwa"
         assert (task.spec["eval_episodes"], task.spec["eval_seed"]) == (100, DEFAULT_SEED)
     for task in runs:
-        args = parse_argv(task.spec["train_argv"])
+        args = settings_from_json(task.spec["train"])
         method = METHODS[task.method]
         assert (args.algo, args.residual, args.seed, args.scenario) == (method.algo, method.residual, task.seed,
                                                                          task.setting)
@@ -68,13 +68,21 @@ def test_a_bad_study_field_is_a_value_error_naming_it(field, value):
         StudyConfig(**{field: value})
 
 
-def test_train_arguments_that_train_py_cannot_parse_stop_the_study_before_it_starts(tmp_path):
-    from agents.study.run import run_study
-
-    config = StudyConfig(**{**TINY, "train_args": "--no-such-option 3"})
+def test_train_arguments_that_train_cannot_parse_are_refused_when_the_study_is_made():
     with pytest.raises(ValueError, match="train_args: train.py rejects them: Unrecognized options: --no-such-option"):
-        run_study(config, tmp_path / "study", command=["nav-gym-compare"])
-    assert not (tmp_path / "study").exists()
+        StudyConfig(**{**TINY, "train_args": "--no-such-option 3"})
+
+
+def test_train_args_override_the_planned_settings_and_add_environment_settings():
+    from agents.training.settings import settings_from_json
+
+    config = StudyConfig(**{**TINY, "settings": ("cluttered_noisy",),
+                            "train_args": "--eval-freq 10000 --no-normalize --env n_sensors=6 --buffer-size 77"})
+    (run,) = [t for t in plan(config) if t.seed is not None]
+    settings = settings_from_json(run.spec["train"])
+    assert (settings.eval_freq, settings.normalize, settings.buffer_size) == (10000, False, 77)
+    assert settings.env == ("n_sensors=6", "sensor_dropout=0.05", "sensor_noise_std=0.01")
+    assert (settings.learning_starts, settings.batch_size) == (None, None)  # not named: the algorithm's defaults
 
 
 def test_commit_lands_a_task_at_once_and_never_overwrites_results(tmp_path):
@@ -275,28 +283,17 @@ def test_two_run_study_lands_its_results_and_a_resume_skips_the_finished_run(ray
 
 
 def test_a_failing_task_is_retried_once_reported_and_the_study_goes_on(ray_two_cpus, tmp_path, capsys):
-    import subprocess
-
     from agents.study.run import run_study
 
-    def git(*args: str) -> str:
-        return subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True, text=True).stdout
-
-    git("init", "--quiet")
-    git("config", "user.email", "study@example.org")
-    git("config", "user.name", "study")
     out = tmp_path / "study"
     config = StudyConfig(**{**TINY, "train_args": "--learning-starts 60 --learning-rate -1"})
-    assert run_study(config, out, command=["nav-gym-compare"], git_commit=True) == 1
-    assert git("log", "--format=%s").splitlines() == [
-        "Study report (1 failed task(s))", "Study result sparse/reference: 0/2 held-out successes"]
-    assert {"study/runs/sparse/reference/episodes.csv", "study/summary.json", "study/log.jsonl"} <= set(
-        git("ls-files").splitlines())
+    assert run_study(config, out, command=["nav-gym-compare"]) == 1
+    assert (out / "runs" / "sparse" / "reference" / "episodes.csv").is_file() and (out / "summary.json").is_file()
     events = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
     failed = [e for e in events if e["event"] == "failed"]
     assert [(e["label"], e["attempt"], e["retried"]) for e in failed] == [
         ("sparse/residual_sac/seed0", 1, True), ("sparse/residual_sac/seed0", 2, False)]
-    assert all("train.py exited with 2" in e["error"] and "learning" in e["error"] for e in failed)
+    assert all("training exited with 2: hyperparameters: learning_rate" in e["error"] for e in failed)
     assert [e["label"] for e in events if e["event"] == "done"] == ["sparse/reference"]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["missing_tasks"] == ["sparse/residual_sac/seed0"]
@@ -425,7 +422,7 @@ def test_estimate_prints_one_line_per_method_and_setting_from_the_finished_runs(
     lines = estimate(tmp_path, config, todo, cpus=2)  # pure SAC is 30x residual SAC, cluttered 2x sparse
     assert lines == ["  pure_sac on cluttered: 1 run(s) x ~60 min (fitted on the finished runs; 1.0 env steps/s) "
                      "= 60 min of one core",
-                     "  total 60 min of compute on 2 CPU(s): ~30 min wall, 0.2 session(s) of 3 h"]
+                     "  total 60 min of compute on 2 CPU(s): ~30 min wall"]
     # A study restricted to pure SAC on cluttered still scales by residual SAC's runs, which it does not plan.
     only = dataclasses.replace(config, methods=("pure_sac",), settings=("cluttered",))
     assert estimate(tmp_path, only, todo, cpus=2) == lines

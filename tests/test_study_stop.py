@@ -62,7 +62,7 @@ def _alive(pids: set[int]) -> set[int]:
 def test_a_signal_stops_the_study_logs_it_and_leaves_no_ray_process(tmp_path, signum):
     out = tmp_path / "study"
     # One run long enough to be under way when the signal comes.
-    argv = [sys.executable, "-m", "agents.study.compare", "--settings", "sparse", "--methods", "residual_sac",
+    argv = [sys.executable, "-m", "agents.cli", "compare", "--settings", "sparse", "--methods", "residual_sac",
             "--seeds", "0", "--timesteps", "100000", "--eval-episodes", "1", "--curve-episodes", "1",
             "--max-episode-steps", "10", "--no-video", "--cpus", "1", "--out", str(out)]
     driver = subprocess.Popen(argv, cwd=tmp_path, env=python_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,

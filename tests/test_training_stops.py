@@ -253,7 +253,7 @@ def test_atomic_write_keeps_the_old_file_when_the_writer_fails(tmp_path):
 
 
 def test_buffer_size_defaults_to_the_run_length():
-    from agents.training.settings import Train
+    from agents.training.settings import TrainSettings as Train
     from agents.training.run import _hyperparameters
 
     assert _hyperparameters(Train(total_timesteps=300)).buffer_size == 300

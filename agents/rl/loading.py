@@ -17,9 +17,11 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+import nav_gym
 from agents.rl.observation import ObservationFlattener
 from agents.rl.residual import REFERENCE_KEY, augment_observation, augmented_observation_space, combine_actions, goal_gate
 from agents.rl.run_files import EXPECTED_FILES, RunFiles, run_files
+from baselines.reference import ReferencePolicy
 from nav_gym.evaluation.policies import diagnostics_of
 
 __all__ = ["load_trained_policy", "TrainedPolicy", "make_env_id"]
@@ -27,8 +29,6 @@ __all__ = ["load_trained_policy", "TrainedPolicy", "make_env_id"]
 
 def make_env_id() -> str:
     """Returns the env id in the ``module:id`` form, which imports nav_gym in any process (docs/simulator-notes.md)."""
-    import nav_gym
-
     return f"nav_gym:{nav_gym.ENV_ID}"
 
 
@@ -123,7 +123,7 @@ def load_trained_policy(path: str | os.PathLike, device: str = "cpu", torch_thre
     builds the ReferencePolicy from an env of the saved kwargs (closed again at once). Missing
     files raise FileNotFoundError with a one-line message saying what is expected.
     """
-    from agents.training.sb3 import ALGORITHMS, HYPERPARAMETERS  # SB3/torch import kept out of module import time
+    from agents.rl.hyperparameters import ALGORITHMS, HYPERPARAMETERS  # SB3 and torch load with a model
 
     if torch_threads is not None:
         import torch
@@ -153,8 +153,6 @@ def load_trained_policy(path: str | os.PathLike, device: str = "cpu", torch_thre
         observation_space = env.observation_space
         reference = None
         if residual:
-            from baselines.reference.policy import ReferencePolicy
-
             reference = ReferencePolicy.from_env(env)
             observation_space = augmented_observation_space(env.observation_space, env.action_space)
     finally:

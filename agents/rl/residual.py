@@ -32,6 +32,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from baselines.reference import ReferencePolicy
 from nav_gym.evaluation.policies import Policy, diagnostics_of
 
 __all__ = ["ResidualActionWrapper", "REFERENCE_KEY", "APPLIED_ACTION_KEY", "DEFAULT_RESIDUAL_SCALE",
@@ -145,8 +146,6 @@ class ResidualActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.observation_space = augmented_observation_space(env.observation_space, action_space)
         self.action_space = spaces.Box(-1.0, 1.0, shape=action_space.shape, dtype=np.float32)
         if reference is None:
-            from baselines.reference.policy import ReferencePolicy  # imported here, on first use
-
             reference = ReferencePolicy.from_env(env)
         self.reference = reference
         self._reference_state: Any = None

@@ -1,4 +1,4 @@
-"""``nav-gym compare``: run the comparison study (issue 8) on Ray, on this machine or on a cluster.
+"""``nav-gym compare``: run the comparison study on Ray, on this machine or on a cluster.
 
 Examples::
 
@@ -20,16 +20,18 @@ from __future__ import annotations
 import dataclasses
 import signal
 import sys
-from collections.abc import Sequence
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import tyro
 
 from agents.study.config import StudyConfig
-from nav_gym.cli.settings import CommandError
+from nav_gym import _moved
+from nav_gym.cli.settings import CommandError, options_of
 
-__all__ = ["Compare", "main"]
+__all__ = ["Compare"]
+
+__getattr__ = _moved.moved_names(__name__)  # names that moved: an error naming their new place
 
 
 @dataclasses.dataclass(frozen=True)
@@ -38,7 +40,7 @@ class Compare:
     moment; the same command resumes it)."""
 
     study: Annotated[StudyConfig, tyro.conf.OmitArgPrefixes] = StudyConfig()
-    """The study (its defaults are issue 8's)."""
+    """The study."""
     out: Path = Path("results/comparison")
     """Study folder: finished tasks found there are skipped."""
     address: str | None = None
@@ -48,25 +50,29 @@ class Compare:
     dry_run: bool = False
     """Print the plan and its cost estimate; run nothing."""
     git_commit: bool = False
-    """Commit each task's results to git as it lands (models and logs stay out: .gitignore)."""
+    """Not supported: version control is yours; commit the study folder with git when you choose."""
     replace_unreproduced: bool = False
     """A finished run whose model a video needs is rerun; if the rerun does not reproduce its held-out
     episodes, replace the run with it (its result.json keeps the replaced figures) instead of failing."""
 
     def run(self, process: bool = False) -> int:
         """Runs (or with --dry-run plans) the study; returns 0, or 1 if some task failed twice."""
-        from agents.study.run import run_study
+        from agents.study.run import run_study  # Ray, SB3 and torch load when a study runs, not for --help
+        from agents.training.signals import exit_code, ignore_stop_signals
 
+        if self.git_commit:
+            raise CommandError(f"--git-commit is not supported: nav-gym compare writes results and leaves version "
+                               f"control to you; drop the flag and commit the study folder yourself "
+                               f"(git add {self.out} && git commit)")
         try:
             if self.cpus is not None and self.cpus < 1:
                 raise ValueError(f"--cpus must be an integer >= 1, got {self.cpus}")
             failed = run_study(self.study, self.out, command=["nav-gym", "compare", *self.argv()],
                                address=self.address, num_cpus=self.cpus, dry_run=self.dry_run,
-                               git_commit=self.git_commit, replace_unreproduced=self.replace_unreproduced)
+                               replace_unreproduced=self.replace_unreproduced)
         except ValueError as error:
             raise CommandError(str(error)) from None
         except KeyboardInterrupt as stop:
-            from agents.training.signals import exit_code, ignore_stop_signals
 
             if process:  # the process exits next: a signal pressed again must not turn that into a traceback
                 ignore_stop_signals()
@@ -77,31 +83,4 @@ class Compare:
 
     def argv(self) -> list[str]:
         """Returns the options that differ from the defaults, as the command line that asks for this study."""
-        return [*_options(self.study, StudyConfig()), *_options(self, Compare(), skip=("study",))]
-
-
-def _options(chosen: Any, defaults: Any, skip: Sequence[str] = ()) -> list[str]:
-    argv: list[str] = []
-    for field in dataclasses.fields(chosen):
-        value = getattr(chosen, field.name)
-        if field.name in skip or value == getattr(defaults, field.name):
-            continue
-        flag = f"--{field.name.replace('_', '-')}"
-        if isinstance(value, bool):
-            argv.append(flag if value else f"--no-{flag[2:]}")
-        elif isinstance(value, tuple):
-            argv += [flag, *map(str, value)]
-        else:
-            argv += [flag, str(value)]
-    return argv
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``nav-gym-compare``: runs ``nav-gym compare`` with `argv` (default: ``sys.argv[1:]``)."""
-    from agents.cli import main as nav_gym
-
-    return nav_gym(["compare", *(sys.argv[1:] if argv is None else argv)], process=argv is None)
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+        return [*options_of(self.study, StudyConfig()), *options_of(self, Compare(), skip=("study",))]

@@ -19,20 +19,27 @@ Layout of a study folder (paths relative to it)::
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime
+import io
 import json
-import shlex
+import os
 from pathlib import Path
 from typing import Any
 
+import nav_gym
+from agents.training.settings import (TrainSettings, canonical_env, settings_json, settings_of,
+                                      train_overrides)
+from nav_gym.cli.settings import env_settings
 from nav_gym.envs.env import DEFAULT_MAX_EPISODE_STEPS
-from nav_gym.evaluation.evaluator import DEFAULT_EPISODES, DEFAULT_SEED
-from nav_gym.robots import ROBOTS
+from nav_gym.evaluation.runner import DEFAULT_EPISODES, DEFAULT_SEED
 from nav_gym.evaluation.suites import REFERENCE_POLICIES, SETTINGS
+from nav_gym.reporting import write_json
+from nav_gym.robots import ROBOTS
 
-__all__ = ["Method", "METHODS", "StudyConfig", "Task", "plan", "comparable", "is_done", "read_json", "write_json_atomic",
-           "append_event"]
+__all__ = ["Method", "METHODS", "StudyConfig", "Task", "plan", "train_settings", "comparable", "is_done", "read_json",
+           "write_json_atomic", "append_event"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,7 +76,7 @@ def _count(name: str, value: Any, lowest: int) -> None:
 class StudyConfig:
     """The study: every learned method is trained on the setting it is evaluated on.
 
-    The default is issue 8's study: the iiwa on cluttered, shelf and sparse; residual SAC, pure
+    The default study: the iiwa on cluttered, shelf and sparse; residual SAC, pure
     SAC, residual TD3, the reference and its two ablations; 3 training seeds of 1e5 env steps;
     100 held-out episodes per policy; a learning curve from step 0 (``curve_every`` steps, each
     point ``curve_episodes`` episodes on the training run's own evaluation env, seed + 10000).
@@ -96,7 +103,7 @@ class StudyConfig:
     max_episode_steps: int = DEFAULT_MAX_EPISODE_STEPS
     """Time limit of an episode (control steps), training and evaluation alike."""
     train_args: str = ""
-    """Further train.py arguments of every learned run, one string, e.g. --train-args='--learning-starts 500'."""
+    """Further nav-gym train options of every learned run, one string, e.g. --train-args='--learning-starts 500'."""
     video: bool = True
     """Render every method on the same held-out episode of each setting."""
 
@@ -120,6 +127,7 @@ class StudyConfig:
             if seed + 10_001 >= self.eval_seed:
                 raise ValueError(f"seeds must be < eval_seed - 10001 = {self.eval_seed - 10_001} (a run's "
                                  f"evaluation env uses seed + 10000), got {seed}")
+        train_overrides(self.train_args)  # raises ValueError naming train_args for options train does not take
 
     @property
     def learned(self) -> tuple[str, ...]:
@@ -151,30 +159,27 @@ def env_kwargs(config: StudyConfig, name: str) -> dict[str, Any]:
     return {**fields, "max_episode_steps": config.max_episode_steps}
 
 
-def train_argv(config: StudyConfig, name: str, method: Method, seed: int) -> list[str]:
-    """Returns ``nav-gym train``'s arguments of one run, without --out-dir (the task chooses it)."""
-    from agents.training.settings import canonical_env
-    scenario, fields = SETTINGS[name]
-    argv = ["--algo", str(method.algo), "--residual" if method.residual else "--no-residual",
-            "--scenario", scenario, "--robot", config.robot, "--max-episode-steps", str(config.max_episode_steps),
-            *[part for text in canonical_env(fields) for part in ("--env", text)],
-            "--total-timesteps", str(config.timesteps),
-            "--seed", str(seed), "--eval-freq", str(config.curve_every), "--eval-episodes", str(config.curve_episodes),
-            # A study keeps what it reports: no checkpoints, no replay buffer, no TensorBoard logs.
-            "--checkpoint-freq", "0", "--no-save-replay-buffer", "--no-tensorboard", "--no-progress-bar"]
-    extra = shlex.split(config.train_args)
-    if "--buffer-size" not in extra:
-        # The buffer never holds more than timesteps transitions: that size trains identically, in less memory.
-        from agents.training.sb3 import HYPERPARAMETERS
+def train_settings(config: StudyConfig, name: str, method: Method, seed: int) -> TrainSettings:
+    """Returns the settings of one run, without its run directory (the task chooses it)."""
+    from agents.rl.hyperparameters import HYPERPARAMETERS  # torch: loaded when a study plans, not for --help
 
-        argv += ["--buffer-size", str(min(HYPERPARAMETERS[str(method.algo)]().buffer_size, config.timesteps))]
-    return argv + extra
+    scenario, fields = SETTINGS[name]
+    settings = TrainSettings(
+        algo=str(method.algo), residual=method.residual, scenario=scenario, robot=config.robot,
+        max_episode_steps=config.max_episode_steps, env=canonical_env(fields), total_timesteps=config.timesteps,
+        seed=seed, eval_freq=config.curve_every, eval_episodes=config.curve_episodes,
+        # A study keeps what it reports: no checkpoints, no replay buffer, no TensorBoard logs.
+        checkpoint_freq=0, save_replay_buffer=False, tensorboard=False, progress_bar=False,
+        # The buffer never holds more than timesteps transitions: that size trains identically, in less memory.
+        buffer_size=min(HYPERPARAMETERS[str(method.algo)]().buffer_size, config.timesteps))
+    overrides = train_overrides(config.train_args)
+    if "env" in overrides:
+        overrides["env"] = canonical_env({**env_settings(settings.env), **env_settings(overrides["env"])})
+    return dataclasses.replace(settings, **overrides)
 
 
 def plan(config: StudyConfig) -> list[Task]:
     """Returns the study's tasks: built-in evaluations first (videos need the reference's), then the runs."""
-    import nav_gym
-
     tasks: list[Task] = []
     for name in config.settings:
         scenario, _ = SETTINGS[name]
@@ -193,7 +198,8 @@ def plan(config: StudyConfig) -> list[Task]:
             scenario, _ = SETTINGS[name]
             for seed in config.seeds:
                 spec = {"kind": "train", "algo": method.algo, "residual": method.residual, "seed": seed,
-                        "timesteps": config.timesteps, "train_argv": train_argv(config, name, method, seed),
+                        "timesteps": config.timesteps,
+                        "train": settings_json(train_settings(config, name, method, seed)),
                         "env_id": nav_gym.ENV_ID, "robot": config.robot, "scenario": scenario,
                         "env_kwargs": env_kwargs(config, name), "eval_episodes": config.eval_episodes,
                         "eval_seed": config.eval_seed}
@@ -212,10 +218,6 @@ def read_json(path: Path) -> Any:
 
 def write_json_atomic(obj: Any, path: Path) -> None:
     """Writes `obj` as strict JSON to `path` through a temporary file and os.replace."""
-    import os
-
-    from nav_gym.reporting import write_json
-
     tmp = path.with_name(f".{path.name}.tmp")
     write_json(obj, tmp)
     os.replace(tmp, path)
@@ -229,21 +231,20 @@ def append_event(path: Path, event: dict[str, Any]) -> None:
 
 
 def comparable(spec: Any) -> Any:
-    """Returns a task spec as JSON types with its ``train_argv`` replaced by the settings it asks train for
-    (:func:`agents.training.settings.settings_of`), so a spec recorded with another spelling of the same arguments
-    (``--env-kwargs '{}'`` before ``--env KEY=VALUE``, options in another order) compares equal."""
+    """Returns a task spec as JSON types, a spec recorded with ``train_argv`` (the run's ``nav-gym train``
+    arguments, as studies recorded them before they recorded the settings) with the settings those ask for
+    instead (:func:`agents.training.settings.settings_of`), so that it compares equal to a planned spec with
+    the same settings, whatever their spelling (``--env-kwargs '{}'`` before ``--env KEY=VALUE``, options in
+    another order)."""
     spec = json.loads(json.dumps(spec))
     if isinstance(spec, dict) and isinstance(spec.get("train_argv"), list):
-        import contextlib
-        import io
-
-        from agents.training.settings import settings_of
-
         try:
             with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-                spec["train_argv"] = settings_of(spec["train_argv"])
+                settings = settings_of(spec["train_argv"])
         except (SystemExit, ValueError):  # arguments train does not take: not the same run as any planned one
-            pass
+            return spec
+        spec = {("train" if key == "train_argv" else key): (settings if key == "train_argv" else value)
+                for key, value in spec.items()}
     return spec
 
 

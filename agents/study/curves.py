@@ -8,20 +8,36 @@ with its 95 % interval shaded. The curves' points come from each run's own evalu
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+import pandas as pd
+
 from agents.study.config import METHODS, StudyConfig
 
-__all__ = ["plot_learning_curves"]
+__all__ = ["mean_curve", "plot_learning_curves"]
+
+
+def mean_curve(out: Path, setting: str, method: str, seeds: Sequence[int]) -> tuple[np.ndarray, np.ndarray] | None:
+    """Returns (steps, success per seed: seeds x steps) of the finished seeds, on the steps all of them share."""
+    curves = []
+    for seed in seeds:
+        path = out / "runs" / setting / method / f"seed{seed}" / "curve.csv"
+        if (path.parent / "result.json").is_file() and path.is_file():
+            frame = pd.read_csv(path).dropna(subset=["success_rate"])
+            curves.append(frame.set_index("timesteps")["success_rate"])
+    if not curves:
+        return None
+    joined = pd.concat(curves, axis=1, join="inner").sort_index()
+    return joined.index.to_numpy(dtype=np.int64), joined.to_numpy(dtype=np.float64).T
 
 
 def plot_learning_curves(out: Path, config: StudyConfig, setting: str, by: dict[tuple[str, str], Any]) -> Path:
     """Writes learning_curves_<setting>.png into `out`; `by` maps (setting, method) to its pooled row."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-
-    from agents.study.report import mean_curve
 
     fig = Figure(figsize=(7.0, 4.2), layout="constrained")
     FigureCanvasAgg(fig)

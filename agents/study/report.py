@@ -6,7 +6,7 @@ and their 95 % Wilson intervals are :func:`nav_gym.reporting.aggregate`'s over e
 episode of a method (all its training seeds); they treat episodes as independent and do not
 hold the seed-to-seed spread, which the per-seed success rates show.
 
-The bar (issue 8): on ``cluttered``, residual SAC's pooled success interval lies above the
+The bar: on ``cluttered``, residual SAC's pooled success interval lies above the
 reference's (no overlap) over all its episodes (3 seeds x 100), with a collision rate no more
 than 1 percentage point above the reference's. Sample efficiency: the env steps from which a
 method's learning curve (mean over seeds) reaches the reference's held-out success rate and
@@ -28,12 +28,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+import nav_gym
 from agents.study.config import METHODS, StudyConfig, plan, read_json, write_json_atomic
+from agents.study.curves import mean_curve, plot_learning_curves
 from agents.study.videos import replaced_runs, video_status
 from nav_gym.evaluation.suites import SETTINGS
+from nav_gym.reporting import aggregate
 
 __all__ = ["write_report", "load_records", "pooled_rows", "go_no_go", "steps_to_reach", "steps_to_reach_reference",
-           "mean_curve", "study_walls", "source_commit", "task_commits"]
+           "study_walls", "source_commit", "task_commits"]
 
 BAR_SETTING, BAR_METHOD, BAR_BASELINE = "cluttered", "residual_sac", "reference"
 COLLISION_MARGIN = 0.01
@@ -50,8 +53,6 @@ def load_records(path: Path, setting: str, method: str, seed: int | None) -> pd.
 
 def pooled_rows(out: Path, config: StudyConfig) -> list[dict[str, Any]]:
     """Returns one aggregate row per (setting, method) with results, with its seeds, per-seed success and outcomes."""
-    from nav_gym.reporting import aggregate
-
     frames = [load_records(out / task.directory / "episodes.csv", task.setting, task.method, task.seed)
               for task in plan(config) if (out / task.directory / "result.json").is_file()
               and (out / task.directory / "episodes.csv").is_file()]
@@ -66,20 +67,6 @@ def pooled_rows(out: Path, config: StudyConfig) -> list[dict[str, Any]]:
         row["per_seed_success"] = None if per_seed is None else {str(int(s)): float(v) for s, v in per_seed.items()}
         row["outcomes"] = group["outcome"].value_counts().sort_index().to_dict()
     return rows
-
-
-def mean_curve(out: Path, setting: str, method: str, seeds: Sequence[int]) -> tuple[np.ndarray, np.ndarray] | None:
-    """Returns (steps, success per seed: seeds x steps) of the finished seeds, on the steps all of them share."""
-    curves = []
-    for seed in seeds:
-        path = out / "runs" / setting / method / f"seed{seed}" / "curve.csv"
-        if (path.parent / "result.json").is_file() and path.is_file():
-            frame = pd.read_csv(path).dropna(subset=["success_rate"])
-            curves.append(frame.set_index("timesteps")["success_rate"])
-    if not curves:
-        return None
-    joined = pd.concat(curves, axis=1, join="inner").sort_index()
-    return joined.index.to_numpy(dtype=np.int64), joined.to_numpy(dtype=np.float64).T
 
 
 def steps_to_reach(steps: np.ndarray, success: np.ndarray, target: float) -> int | None:
@@ -111,7 +98,7 @@ def _interval(row: dict[str, Any], key: str) -> list[float]:
 
 
 def go_no_go(config: StudyConfig, by: dict[tuple[str, str], dict[str, Any]]) -> dict[str, Any]:
-    """Returns the issue's checks on the bar setting: each with passed (True, False, or None: not measured) and detail."""
+    """Returns the study's go/no-go checks on the bar setting: each with passed (True, False, or None: not measured) and detail."""
     learned, base = by.get((BAR_SETTING, BAR_METHOD)), by.get((BAR_SETTING, BAR_BASELINE))
     expected = len(config.seeds) * config.eval_episodes
     if learned is None or base is None:
@@ -140,9 +127,9 @@ def source_commit() -> str | None:
     """Returns the git commit of the code that runs, with ``-dirty`` if its source folders have
     uncommitted changes, or None outside a git checkout.
 
-    That is the last commit of HEAD's history that changed the source folders, not HEAD itself: a
-    study run with ``--git-commit`` adds result commits (no code) that exist only in its own clone,
-    and a recorded commit must resolve wherever the results are merged.
+    That is the last commit of HEAD's history that changed the source folders, not HEAD itself:
+    commits of results alone (no code) may exist only in the clone that made them, and a recorded
+    commit must resolve wherever the results are merged.
     """
     try:
         head = subprocess.run(["git", "rev-list", "-1", "HEAD", "--", *SOURCE_FOLDERS], cwd=REPO,
@@ -170,8 +157,8 @@ def task_commits(out: Path, config: StudyConfig) -> dict[str, str | None]:
 def study_walls(out: Path) -> tuple[float, float]:
     """Returns (wall time of every invocation so far, compute time of every finished task and model restore) in seconds.
 
-    An invocation's wall is what its "end" or "interrupted" event says; one that was killed (the end
-    of a session) logged neither, and counts from its "start" to the last event it logged.
+    An invocation's wall is what its "end" or "interrupted" event says; one that was killed logged
+    neither, and counts from its "start" to the last event it logged.
     """
     wall = compute = 0.0
     path = out / "log.jsonl"
@@ -217,9 +204,6 @@ def _table(records: list[dict[str, Any]], command: str, wall: float, compute: fl
 
 def write_report(out: Path, config: StudyConfig, command: Sequence[str], failures: Sequence[dict[str, Any]]) -> dict:
     """Writes summary.json, table.md and learning_curves_<setting>.png into `out`; returns the summary."""
-    import nav_gym
-    from agents.study.curves import plot_learning_curves
-
     rows = pooled_rows(out, config)
     by = {(r["scenario"], r["policy"]): r for r in rows}
     summary_records = []

@@ -1,8 +1,11 @@
 """Runs a study: plan, skip what is done, estimate the cost, schedule the rest on Ray, render, report.
 
-Stop it at any moment (Ctrl-C, a killed session): every task that finished is in the study
-folder already, whole; the next invocation with the same study plans again and runs only what
-is missing (an interrupted run starts over: runs are short enough to fit a session).
+Stop it at any moment (Ctrl-C, SIGTERM, a killed process): every task that finished is in the
+study folder already, whole; the next invocation with the same study plans again and runs only
+what is missing (an interrupted run starts over).
+
+The study writes results; it never commits them: version control of the study folder is the
+user's.
 """
 
 from __future__ import annotations
@@ -19,10 +22,12 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from agents.study import scheduling
 from agents.study.config import METHODS, StudyConfig, Task, append_event, comparable, is_done, plan, read_json
-from agents.training.signals import interrupt_on_stop_signals
+from agents.study.report import source_commit, write_report
 from agents.study.tasks import commit, execute
 from agents.study.videos import NotReproduced, land_video, models_to_restore, replace_run, restore_model, video_jobs
+from agents.training.signals import interrupt_on_stop_signals
 from nav_gym.evaluation.suites import SETTINGS
 
 __all__ = ["run_study", "estimate", "run_seconds_model", "portable_command", "DEFAULT_TRAIN_STEPS_PER_SECOND", "DEFAULT_EVAL_SECONDS_PER_EPISODE"]
@@ -35,9 +40,6 @@ on the machine). The estimate uses it until this study has a finished run of its
 
 DEFAULT_EVAL_SECONDS_PER_EPISODE = 1.0
 """Seconds per held-out episode of the reference (250 steps at 3.5-4.4 ms), until measured here."""
-
-SESSION_HOURS = 3.0
-
 
 def _log(out: Path, event: dict[str, Any]) -> None:
     """Appends one event to log.jsonl (the study's history: tasks done, attempts failed, invocations)."""
@@ -160,44 +162,23 @@ def estimate(out: Path, config: StudyConfig, todo: Sequence[Task], cpus: int) ->
         lines.append(f"  built-in evaluations: {len(builtins)} x {config.eval_episodes} episodes x "
                      f"{per_episode:.2f} s = {_hours(seconds)}")
     wall = total / cpus
-    lines.append(f"  total {_hours(total)} of compute on {cpus} CPU(s): ~{_hours(wall)} wall, "
-                 f"{wall / 3600 / SESSION_HOURS:.1f} session(s) of {SESSION_HOURS:.0f} h")
+    lines.append(f"  total {_hours(total)} of compute on {cpus} CPU(s): ~{_hours(wall)} wall")
     return lines
 
 
-def _git_commit(out: Path, paths: Sequence[Path], message: str) -> None:
-    """Commits `paths` (what .gitignore lets through: results, not models) to the repository holding `out`."""
-    import subprocess
-
-    try:
-        names = [str(p.resolve()) for p in paths]
-        subprocess.run(["git", "add", "--", *names], cwd=out, check=True, capture_output=True, timeout=60)
-        subprocess.run(["git", "commit", "--quiet", "-m", message, "--", *names], cwd=out, check=True,
-                       capture_output=True, timeout=60)
-    except (OSError, subprocess.SubprocessError) as error:
-        detail = getattr(error, "stderr", b"") or b""
-        print(f"warning: git commit of {message!r} failed: {error} {detail.decode(errors='replace').strip()}")
-
-
 def run_study(config: StudyConfig, out: Path, *, command: Sequence[str], address: str | None = None,
-              num_cpus: int | None = None, dry_run: bool = False, attempts: int = 2, git_commit: bool = False,
+              num_cpus: int | None = None, dry_run: bool = False, attempts: int = 2,
               replace_unreproduced: bool = False) -> int:
     """Runs (or, with `dry_run`, plans and costs) the study in `out`; returns the number of failed tasks.
 
-    With `git_commit`, every task that lands is committed at once (its folder and log.jsonl), and
-    the report at the end. A run whose model a video needs is rerun (:mod:`agents.study.videos`);
-    with `replace_unreproduced` a rerun that does not reproduce it replaces it, else it is a failure.
+    A run whose model a video needs is rerun (:mod:`agents.study.videos`); with `replace_unreproduced`
+    a rerun that does not reproduce it replaces it, else it is a failure.
 
     Raises ValueError if `out` holds a finished task of a different study (see agents.study.config.is_done).
     """
-    from agents.study import scheduling
-    from agents.study.adapter import check_train_argv
-
     out = Path(out)
     command = portable_command(command)
     tasks = plan(config)
-    for argv in {tuple(t.spec["train_argv"]) for t in tasks if t.seed is not None}:
-        check_train_argv(list(argv))
     done = [t for t in tasks if is_done(out, t)]
     todo = [t for t in tasks if t not in done]
     print(f"study in {out}: {len(tasks)} task(s), {len(done)} done (skipped), {len(todo)} to run")
@@ -217,7 +198,7 @@ def run_study(config: StudyConfig, out: Path, *, command: Sequence[str], address
         # are cancelled, the stop is logged and the local Ray instance is shut down (below).
         with interrupt_on_stop_signals():
             _print_estimate(out, config, todo + restores, scheduling.cluster_cpus())
-            return _run(out, config, command, todo, attempts, git_commit, replace_unreproduced)
+            return _run(out, config, command, todo, attempts, replace_unreproduced)
     finally:
         if started:
             import ray
@@ -232,15 +213,12 @@ def _print_estimate(out: Path, config: StudyConfig, todo: list[Task], cpus: int)
 
 
 def _run(out: Path, config: StudyConfig, command: list[str], todo: list[Task], attempts: int,
-         git_commit: bool, replace_unreproduced: bool) -> int:
+         replace_unreproduced: bool) -> int:
     """Schedules `todo` (then the videos) on the connected Ray cluster, reports; returns the failed tasks."""
-    from agents.study import scheduling
-    from agents.study.report import source_commit, write_report
-
     out.mkdir(parents=True, exist_ok=True)
     shutil.rmtree(out / ".staging", ignore_errors=True)  # what an interrupted invocation was writing
     start = time.perf_counter()
-    code = source_commit()  # before --git-commit adds result commits (they change no code)
+    code = source_commit()
     _log(out, {"event": "start", "command": list(command), "todo": [t.label for t in todo],
                "cpus": scheduling.cluster_cpus(), "git_commit": code})
 
@@ -262,9 +240,6 @@ def _run(out: Path, config: StudyConfig, command: list[str], todo: list[Task], a
         print(f"done {label} in {_hours(result['wall'])}: {result['successes']}/{result['episodes']} successes, "
               f"{result['collisions']} collisions", flush=True)
         _log(out, {"event": "done", "label": label, "wall": result["wall"]})
-        if git_commit:
-            _git_commit(out, [out / task.directory, out / "log.jsonl"],
-                        f"Study result {label}: {result['successes']}/{result['episodes']} held-out successes")
 
     def on_restored(label: str, files: dict[str, bytes]) -> None:
         task = next(t for t in restores if t.label == label)
@@ -281,10 +256,6 @@ def _run(out: Path, config: StudyConfig, command: list[str], todo: list[Task], a
                   f"{old['collisions']})", flush=True)
             _log(out, {"event": "replaced", "label": label, "wall": result["wall"],
                        "successes": result["successes"], "replaced_successes": old["successes"]})
-            if git_commit:
-                _git_commit(out, [out / task.directory, out / "log.jsonl"],
-                            f"Study rerun {label} replaces a run it did not reproduce: {result['successes']}/"
-                            f"{result['episodes']} held-out successes (was {old['successes']}/{old['episodes']})")
             return
         print(f"restored the model of {label}: its rerun reproduced the committed held-out episodes", flush=True)
         _log(out, {"event": "restored", "label": label, "wall": json.loads(files["result.json"])["wall"]})
@@ -309,8 +280,6 @@ def _run(out: Path, config: StudyConfig, command: list[str], todo: list[Task], a
     wall = time.perf_counter() - start
     _log(out, {"event": "end", "wall": wall, "failed": [f["label"] for f in failures]})
     write_report(out, config, command, [portable_failure(f) for f in failures])
-    if git_commit:
-        _git_commit(out, [out], f"Study report ({len(failures)} failed task(s))")
     for failure in failures:
         print(f"not done: {failure['label']}: {failure['error']}")
     return len(failures)

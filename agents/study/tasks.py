@@ -14,6 +14,7 @@ method, exactly the reference); (2) the final model on the held-out episodes. A 
 
 from __future__ import annotations
 
+import dataclasses
 import datetime
 import json
 import os
@@ -25,25 +26,27 @@ from pathlib import Path
 from typing import Any
 
 from agents.study import adapter
+from agents.training.periodic_evaluation import read_curve
+from agents.training.settings import TrainSettings, command_line, settings_from_json
+from nav_gym.reporting import write_csv
 
 __all__ = ["execute", "commit", "curve_rows", "remove_orphaned_work_folders", "KEPT_RUN_FILES", "WORK_PREFIX"]
 
 KEPT_RUN_FILES = ("model.zip", "vecnormalize.pkl", "config.json")
-"""Files of train.py's run directory that a study keeps (no replay buffer, no checkpoints, no best model)."""
+"""Files of a run directory that a study keeps (no replay buffer, no checkpoints, no best model)."""
 
 
 def curve_rows(curve_csv: Path) -> list[dict[str, Any]]:
     """Returns the learning curve of a run (rows: timesteps, success_rate, mean_return, episodes) from step 0."""
-    from agents.training.periodic_evaluation import read_curve
-
     return [{"timesteps": int(r["timesteps"]), "success_rate": r["success_rate"], "mean_return": r["mean_return"],
              "episodes": int(r["episodes"])} for r in read_curve(str(curve_csv))]
 
 
-def _scrub_config(path: Path, directory: str, argv: list[str]) -> None:
-    """Rewrites train.py's config.json without the machine's paths: the run's folder relative to the study's."""
+def _scrub_config(path: Path, directory: str, settings: TrainSettings) -> None:
+    """Rewrites the run's config.json without the machine's paths: the run's folder relative to the study's,
+    and as its command the ``nav-gym train`` options that ask for its settings."""
     config = json.loads(path.read_text(encoding="utf-8"))
-    config["command"] = ["train.py", *argv, "--out-dir", directory]
+    config["command"] = ["nav-gym", "train", *command_line(dataclasses.replace(settings, out_dir=directory))]
     if isinstance(config.get("args"), dict):
         config["args"]["out_dir"] = directory
     config.get("versions", {}).pop("git_commit", None)  # the worker's checkout, not necessarily the study's
@@ -73,19 +76,17 @@ def _evaluate(spec: dict[str, Any], policy: str, model: Path | None, work: Path)
 
 
 def _train(spec: dict[str, Any], directory: str, work: Path) -> tuple[dict[str, bytes], dict]:
-    argv = list(spec["train_argv"])
+    settings = settings_from_json(spec["train"])
     log = work / "train.log"
     start = time.perf_counter()
     run = work / "run"
-    adapter.train(argv + ["--out-dir", str(run)], log)
+    adapter.train(dataclasses.replace(settings, out_dir=str(run)), log)
     train_wall = time.perf_counter() - start
     if not (run / "model.zip").is_file():
-        raise RuntimeError(f"train.py finished without writing {run / 'model.zip'}")
-    _scrub_config(run / "config.json", directory, argv)
+        raise RuntimeError(f"training finished without writing {run / 'model.zip'}")
+    _scrub_config(run / "config.json", directory, settings)
     files = _read_files(run, list(KEPT_RUN_FILES))
     rows = curve_rows(run / "eval" / "curve.csv")
-    from nav_gym.reporting import write_csv
-
     write_csv(rows, work / "curve.csv")
     files["curve.csv"] = (work / "curve.csv").read_bytes()
     eval_files, evaluation = _evaluate(spec, f"{directory}/model.zip", run / "model.zip", work)

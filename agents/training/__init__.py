@@ -4,3 +4,7 @@ the run itself (:mod:`agents.training.run`), its SB3 model, callbacks and vector
 atomic checkpoints (:mod:`agents.training.checkpoints`), stop signals (:mod:`agents.training.signals`)
 and resuming (:mod:`agents.training.resume`).
 """
+
+from nav_gym import _moved
+
+__getattr__ = _moved.moved_names(__name__)  # names that moved: an error naming their new place

@@ -17,9 +17,18 @@ import os
 import platform
 import subprocess
 import sys
+from importlib.metadata import version
 from typing import Any
 
+import gymnasium
+import stable_baselines3
+import torch
+from stable_baselines3.common.vec_env import VecNormalize
+
+import nav_gym
 from agents.rl import run_files as layout
+from agents.training.checkpoints import warm_up_without_buffer
+from agents.training.sb3 import algorithm_class, folderless_logger
 
 __all__ = ["ResumeError", "adopt_saved", "resume_source", "load_newest", "restore_buffer", "versions", "run_config"]
 
@@ -81,10 +90,6 @@ def load_newest(candidates: list[tuple[int, str]], venv: Any, *, algorithm: str,
     With ``normalize`` the model's VecNormalize statistics wrap ``venv`` (training on, reward
     normalisation as the algorithm's). Raises ResumeError listing every failure if none loads.
     """
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    from agents.training.sb3 import algorithm_class, folderless_logger
-
     failures = []
     for _, path in candidates:
         try:
@@ -109,8 +114,6 @@ def load_newest(candidates: list[tuple[int, str]], venv: Any, *, algorithm: str,
 def restore_buffer(model: Any, files: Any, warm_up_steps: int) -> None:
     """Loads the replay buffer saved with ``files`` into ``model``, or makes it refill the buffer for
     ``warm_up_steps`` env steps first (off-policy models only)."""
-    from agents.training.checkpoints import warm_up_without_buffer
-
     if not hasattr(model, "replay_buffer"):
         return
     if os.path.isfile(files.replay_buffer):
@@ -126,18 +129,10 @@ def restore_buffer(model: Any, files: Any, warm_up_steps: int) -> None:
 
 def versions() -> dict[str, str]:
     """Returns the versions of Python and the libraries, and the git commit of the code (for config.json)."""
-    import gymnasium
-    import stable_baselines3
-    import torch
-
-    import nav_gym
-
     out = {"python": platform.python_version(), "nav_gym": nav_gym.__version__,
            "stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__,
            "gymnasium": gymnasium.__version__}
     try:
-        from importlib.metadata import version
-
         out["pybullet"] = version("pybullet")
     except Exception:  # noqa: BLE001
         pass

@@ -1,5 +1,6 @@
 """``nav-gym train`` (``python train.py``): train a residual (or pure) RL policy on nav_gym with
-stable-baselines3. Its options are :class:`agents.training.settings.Train`.
+stable-baselines3. Its settings are :class:`agents.training.settings.TrainSettings`
+(the command: :class:`agents.cli.Train`).
 
 Examples::
 
@@ -31,19 +32,30 @@ import os
 import sys
 from typing import Any
 
-from agents.training.settings import OFF_POLICY_ONLY, PPO_ONLY, RUN_FIELDS, Train, canonical_env, upgrade_saved_args
-from nav_gym.cli.settings import CommandError, env_settings
-from nav_gym.envs.config import EnvConfig
+import torch
+from stable_baselines3.common.callbacks import CallbackList
 
-__all__ = ["main", "run"]
+from agents.rl import run_files as layout
+from agents.rl.hyperparameters import HYPERPARAMETERS, pure_rl_hyperparameters
+from agents.rl.loading import make_env_id
+from agents.rl.residual import validate_goal_gate_radius, validate_scale
+from agents.training.checkpoints import AtomicCheckpointCallback, atomic_write_json, remove_temporaries, save_checkpoint
+from agents.training.resume import ResumeError, adopt_saved, load_newest, restore_buffer, resume_source, run_config
+from agents.training.sb3 import make_callbacks, make_model, make_training_venv, make_vec_normalize
+from agents.training.settings import (OFF_POLICY_ONLY, PPO_ONLY, RUN_FIELDS, TrainSettings, canonical_env,
+                                      upgrade_saved_args)
+from agents.training.signals import StopSignals, StopTrainingOnSignal, exit_code
+from nav_gym.cli.settings import CommandError, env_settings
+from nav_gym.envs.config import SCENARIOS, EnvConfig
+from nav_gym.evaluation.runner import DEFAULT_SEED
+from nav_gym.robots import ROBOTS
+
+__all__ = ["train"]
 
 
 # ---------------------------------------------------------------------------------------------- settings
-def _env_kwargs(args: Train) -> dict[str, Any]:
+def _env_kwargs(args: TrainSettings) -> dict[str, Any]:
     """Returns the gym.make kwargs of the run (EnvConfig fields + max_episode_steps), validated."""
-    from nav_gym.envs.config import SCENARIOS
-    from nav_gym.robots import ROBOTS
-
     if args.scenario not in SCENARIOS:
         raise CommandError(f"--scenario must be one of {list(SCENARIOS)}, got {args.scenario!r}")
     if args.robot not in ROBOTS:
@@ -60,10 +72,8 @@ def _env_kwargs(args: Train) -> dict[str, Any]:
     return {**kwargs, "max_episode_steps": args.max_episode_steps}
 
 
-def _hyperparameters(args: Train) -> Any:
+def _hyperparameters(args: TrainSettings) -> Any:
     """Returns the algorithm's hyperparameter dataclass (residual or pure-RL defaults) with the overrides of ``args``."""
-    from agents.training.sb3 import HYPERPARAMETERS, pure_rl_hyperparameters
-
     overrides: dict[str, Any] = {}
     for name in ("learning_rate", "gamma", "batch_size", "net_arch", "learning_starts", "buffer_size",
                  "n_steps", "n_epochs", "her", "observation", "n_step_return", "critic_burn_in_until",
@@ -99,15 +109,13 @@ def _observation_mode(hp: Any) -> str:
     return getattr(hp, "observation", "goal_dict")
 
 
-def _normalize(args: Train, hp: Any) -> bool:
+def _normalize(args: TrainSettings, hp: Any) -> bool:
     """Returns whether the run uses VecNormalize: --normalize, else on for the Dict observation only."""
     return args.normalize if args.normalize is not None else _observation_mode(hp) == "goal_dict"
 
 
-def _validate(args: Train) -> None:
+def _validate(args: TrainSettings) -> None:
     """Raises CommandError for a bad argument that does not depend on other files."""
-    from agents.rl.hyperparameters import HYPERPARAMETERS
-
     if args.algo not in HYPERPARAMETERS:
         raise CommandError(f"--algo must be one of {list(HYPERPARAMETERS)}, got {args.algo!r}")
     for name in ("total_timesteps", "n_envs", "max_episode_steps", "eval_episodes", "torch_threads"):
@@ -118,15 +126,11 @@ def _validate(args: Train) -> None:
         value = getattr(args, name)
         if value < 0:
             raise CommandError(f"--{name.replace('_', '-')} must be >= 0, got {value}")
-    from nav_gym.evaluation.evaluator import DEFAULT_SEED
-
     highest = args.seed + 10_000 + max(args.eval_episodes, 1)
     if args.seed < 0 or highest >= DEFAULT_SEED:
         raise CommandError(f"--seed must be in [0, {DEFAULT_SEED - 10_000 - max(args.eval_episodes, 1) - 1}] so that "
                            f"training never uses the evaluation seeds (>= {DEFAULT_SEED}), got {args.seed}")
     if args.residual:
-        from agents.rl.residual import validate_goal_gate_radius, validate_scale
-
         try:
             validate_scale(args.residual_scale)
         except ValueError:
@@ -138,22 +142,10 @@ def _validate(args: Train) -> None:
                 from None
 
 
-# ---------------------------------------------------------------------------------------------- main
-def main(argv: list[str] | None = None) -> int:
-    """Runs ``nav-gym train`` with `argv` (default: ``sys.argv[1:]``); returns the exit code (0 done, 2 bad
-    arguments, 130 SIGINT, 143 SIGTERM). ``python train.py`` is this function."""
-    from agents.cli import main as nav_gym
-
-    return nav_gym(["train", *(sys.argv[1:] if argv is None else argv)], process=argv is None)
-
-
-def run(args: Train, process: bool = False) -> int:
-    """Trains the run `args` asks for; returns the exit code. Raises CommandError for a bad argument.
+# ---------------------------------------------------------------------------------------------- the run
+def train(args: TrainSettings, process: bool = False) -> int:
+    """Trains the run the settings `args` ask for; returns the exit code. Raises CommandError for a bad argument.
     `process`: the command is the process (after a stop, further signals are ignored until it exits)."""
-    from agents.rl import run_files as layout
-    from agents.training.resume import ResumeError, adopt_saved, resume_source
-    from agents.training.signals import StopSignals
-
     _validate(args)
     args = dataclasses.replace(args, env=canonical_env(args.env))  # one spelling, as config.json keeps it
     saved_config = resume_dir = None
@@ -164,7 +156,7 @@ def run(args: Train, process: bool = False) -> int:
         except ResumeError as e:
             raise CommandError(str(e)) from None
         try:
-            args = adopt_saved(args, upgrade_saved_args(saved_config.get("args", {})), Train(), RUN_FIELDS)
+            args = adopt_saved(args, upgrade_saved_args(saved_config.get("args", {})), TrainSettings(), RUN_FIELDS)
         except ResumeError as e:
             raise CommandError(str(e)) from None
         _validate(args)
@@ -189,19 +181,9 @@ def run(args: Train, process: bool = False) -> int:
             return 128 + (signals.received or 2)
 
 
-def _train(args: Train, env_kwargs: dict[str, Any], hp: Any, saved_config: dict[str, Any] | None,
+def _train(args: TrainSettings, env_kwargs: dict[str, Any], hp: Any, saved_config: dict[str, Any] | None,
            candidates: list[tuple[int, str]], same_run: bool, signals: Any) -> int:
     """Builds or loads the model, then (only then) writes config.json and trains; returns the exit code."""
-    import torch
-
-    from agents.rl import run_files as layout
-    from agents.training.checkpoints import AtomicCheckpointCallback, atomic_write_json, remove_temporaries, save_checkpoint
-    from agents.rl.loading import make_env_id
-    from agents.training.resume import load_newest, restore_buffer, run_config
-    from agents.training.sb3 import make_callbacks, make_model, make_training_venv, make_vec_normalize
-    from agents.training.signals import StopTrainingOnSignal, exit_code
-    from stable_baselines3.common.callbacks import CallbackList
-
     torch.set_num_threads(args.torch_threads)
     observation = _observation_mode(hp)
     normalize = _normalize(args, hp)
@@ -287,5 +269,3 @@ def _train(args: Train, env_kwargs: dict[str, Any], hp: Any, saved_config: dict[
                     pass
 
 
-if __name__ == "__main__":
-    sys.exit(main())

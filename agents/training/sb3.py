@@ -18,13 +18,20 @@ import torch as th
 from stable_baselines3 import PPO, SAC, TD3, HerReplayBuffer
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import HumanOutputFormat, Logger
-from stable_baselines3.common.vec_env import VecEnv, VecNormalize
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecNormalize
 from torch import nn
 
-from agents.rl.hyperparameters import (ALGORITHMS, HYPERPARAMETERS, PURE_RL_DEFAULTS, Hyperparameters, PPOHyperparameters,
-                                    SACHyperparameters, TD3Hyperparameters, algorithm_class, pure_rl_hyperparameters)
+from agents.rl.hyperparameters import (ALGORITHMS, HYPERPARAMETERS, PURE_RL_DEFAULTS, Hyperparameters,
+                                       PPOHyperparameters, SACHyperparameters, TD3Hyperparameters, algorithm_class,
+                                       pure_rl_hyperparameters)
+from agents.rl.loading import make_env_id
+from agents.rl.observation import FlatObservation
+from agents.rl.relabelling import ReferenceRelabellingHerBuffer
+from agents.rl.residual import DEFAULT_GOAL_GATE_RADIUS, REFERENCE_KEY, ResidualActionWrapper
 from agents.training.periodic_evaluation import PeriodicEvaluation
+from agents.training.signals import ignore_stop_signals
 
 __all__ = [
     "ALGORITHMS", "HYPERPARAMETERS", "SACHyperparameters", "TD3Hyperparameters", "PPOHyperparameters",
@@ -77,8 +84,6 @@ def make_model(algorithm: str, env: VecEnv, hyperparameters: Hyperparameters | N
                           gamma=hp.gamma, train_freq=hp.train_freq, gradient_steps=hp.gradient_steps,
                           policy_kwargs=dict(net_arch=net_arch), n_steps=hp.n_step_return)
         if hp.her:
-            from agents.rl.relabelling import ReferenceRelabellingHerBuffer
-
             buffer_class = ReferenceRelabellingHerBuffer if residual else HerReplayBuffer
             off_policy.update(replay_buffer_class=buffer_class,
                               replay_buffer_kwargs=dict(n_sampled_goal=hp.her_n_sampled_goal,
@@ -198,9 +203,6 @@ def learner_env(env: gym.Env, *, residual: bool, scale: float, observation: str,
     A module-level function, so ``functools.partial(learner_env, ...)`` can be the ``wrapper_class``
     of ``make_vec_env`` in subprocess workers.
     """
-    from agents.rl.observation import FlatObservation
-    from agents.rl.residual import DEFAULT_GOAL_GATE_RADIUS, ResidualActionWrapper
-
     if residual:
         env = ResidualActionWrapper(env, scale=scale, goal_gate_radius=DEFAULT_GOAL_GATE_RADIUS
                                     if goal_gate_radius is None else goal_gate_radius)
@@ -212,11 +214,6 @@ def make_training_venv(env_kwargs: dict, n_envs: int, seed: int, *, residual: bo
     """Returns a VecEnv of ``n_envs`` monitored envs (env i seeded ``seed + i``) as the learner sees them
     (:func:`learner_env`): a SubprocVecEnv when ``n_envs > 1``, whose workers ignore SIGINT/SIGTERM
     (the main process stops training and saves, :mod:`agents.training.signals`), else a DummyVecEnv."""
-    from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
-
-    from agents.rl.loading import make_env_id
-
     in_workers = n_envs > 1
     return make_vec_env(make_env_id(), n_envs=n_envs, seed=seed, env_kwargs=env_kwargs,
                         vec_env_cls=SubprocVecEnv if in_workers else DummyVecEnv, wrapper_class=_worker_env,
@@ -226,8 +223,6 @@ def make_training_venv(env_kwargs: dict, n_envs: int, seed: int, *, residual: bo
 
 def _worker_env(env: gym.Env, *, in_worker: bool, **learner: Any) -> gym.Env:
     """Wraps one training env as the learner sees it, in its worker process for a SubprocVecEnv."""
-    from agents.training.signals import ignore_stop_signals
-
     if in_worker:
         ignore_stop_signals()
     return learner_env(env, **learner)
@@ -238,8 +233,6 @@ def make_vec_normalize(venv: VecEnv, normalize_reward: bool, gamma: float, train
 
     a_ref already lies in [-1, 1]; leaving it raw keeps the agent's view of the reference exact.
     """
-    from agents.rl.residual import REFERENCE_KEY
-
     keys = [k for k in venv.observation_space.spaces if k != REFERENCE_KEY]
     return VecNormalize(venv, training=training, norm_obs=True, norm_reward=normalize_reward and training,
                         norm_obs_keys=keys, gamma=gamma)

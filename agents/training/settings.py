@@ -1,5 +1,11 @@
-"""The options of ``nav-gym train`` (``python train.py``): the :class:`Train` command, and the translation of
-the older spellings of its arguments, so that a run or a study task recorded with them compares equal.
+"""The typed settings of a training run (:class:`TrainSettings`, the options of ``nav-gym train``), their JSON
+form, and the translation of the older spellings of its arguments, so that a run or a study task recorded
+with them compares equal.
+
+Code that trains builds a :class:`TrainSettings` and calls :func:`agents.training.run.train` with it (the
+study does); the command line parses one (``nav-gym train``: :class:`agents.cli.Train`). A task records
+its settings as JSON (:func:`settings_json`, read back by :func:`settings_from_json`) and, for a reader,
+the command that asks for them (:func:`command_line`).
 
 Environment settings are ``--env KEY=VALUE`` (repeatable, :func:`nav_gym.cli.settings.parse_env_setting`);
 booleans are ``--flag`` / ``--no-flag``. Runs recorded before that (``config.json``'s ``args``, a
@@ -10,24 +16,31 @@ settings one way only, so equal settings compare equal whatever their spelling.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import functools
+import io
 import json
+import shlex
 from collections.abc import Sequence
-from typing import Any, ClassVar
+from typing import Any
 
 import tyro
 
 from agents.rl.residual import DEFAULT_GOAL_GATE_RADIUS, DEFAULT_RESIDUAL_SCALE
-from nav_gym.cli.settings import EnvSettings, env_settings
+from nav_gym import _moved
+from nav_gym.cli.settings import EnvSettings, env_settings, options_of
 from nav_gym.envs.config import EnvConfig
 from nav_gym.envs.env import DEFAULT_MAX_EPISODE_STEPS
 
-__all__ = ["Train", "RUN_FIELDS", "canonical_env", "upgrade_argv", "upgrade_saved_args", "parse_argv",
-           "settings_of", "OFF_POLICY_ONLY", "PPO_ONLY"]
+__all__ = ["TrainSettings", "RUN_FIELDS", "canonical_env", "upgrade_argv", "upgrade_saved_args", "parse_argv",
+           "settings_of", "settings_json", "settings_from_json", "command_line", "train_overrides", "OFF_POLICY_ONLY",
+           "PPO_ONLY"]
+
 
 @dataclasses.dataclass
-class Train:
-    """Train a residual (a = clip(a_ref + scale * a_res, -1, 1)) or pure RL policy on NavGym/RedundantArmNav-v1."""
+class TrainSettings:
+    """A residual (a = clip(a_ref + scale * a_res, -1, 1)) or pure RL run on NavGym/RedundantArmNav-v1."""
 
     algo: str = "sac"
     """Algorithm: a name of agents.rl.hyperparameters.HYPERPARAMETERS (sac, td3, ppo; defaults from rl-baselines3-zoo)."""
@@ -107,15 +120,6 @@ class Train:
     verbose: int = 1
     """SB3 verbosity (0, 1, 2)."""
 
-    handles_stop_signals: ClassVar[bool] = True
-    """SIGINT/SIGTERM end training at the next step with a checkpoint (agents.training.signals), not a KeyboardInterrupt."""
-
-    def run(self, process: bool = False) -> int:
-        """Trains (:func:`agents.training.run.run`); `process`: the command is the process, which exits next."""
-        from agents.training.run import run
-
-        return run(self, process)
-
 
 RUN_FIELDS = ("algo", "residual", "residual_scale", "goal_gate_radius", "scenario", "robot", "max_episode_steps",
               "env",
@@ -129,8 +133,10 @@ OFF_POLICY_ONLY = ("learning_starts", "buffer_size", "her", "observation", "n_st
 PPO_ONLY = ("n_steps", "n_epochs")
 """Hyperparameter overrides that apply to SAC and TD3 only, to PPO only."""
 
+__getattr__ = _moved.moved_names(__name__)  # names that moved: an error naming their new place
 
-_TRISTATE_FLAGS = tuple(f.name for f in dataclasses.fields(Train) if "DisallowNone" in str(f.type))
+
+_TRISTATE_FLAGS = tuple(f.name for f in dataclasses.fields(TrainSettings) if "DisallowNone" in str(f.type))
 """Booleans that default to None (decided by the run: --normalize) and were once written --name True|False|None."""
 
 
@@ -184,13 +190,68 @@ def upgrade_saved_args(saved: dict[str, Any]) -> dict[str, Any]:
     return saved
 
 
-def parse_argv(argv: Sequence[str]) -> Train:
-    """Returns the Train command of `argv` (older spellings accepted; SystemExit from tyro for a bad argument)."""
-    return tyro.cli(Train, args=upgrade_argv(argv))
+def parse_argv(argv: Sequence[str]) -> TrainSettings:
+    """Returns the settings a recorded argument list asks for (older spellings accepted; SystemExit from tyro
+    for a bad argument)."""
+    return tyro.cli(TrainSettings, args=upgrade_argv(argv))
+
+
+def settings_json(settings: TrainSettings) -> dict[str, Any]:
+    """Returns `settings` as JSON types with the environment settings in canonical form: equal settings give
+    equal dicts, whatever the spelling they were given in."""
+    return json.loads(json.dumps({**dataclasses.asdict(settings), "env": list(canonical_env(settings.env))}))
+
+
+def settings_from_json(fields: dict[str, Any]) -> TrainSettings:
+    """Returns the settings :func:`settings_json` wrote (its lists as the tuples the fields hold)."""
+    return TrainSettings(**{key: tuple(value) if isinstance(value, list) else value for key, value in fields.items()})
 
 
 def settings_of(argv: Sequence[str]) -> dict[str, Any]:
-    """Returns what `argv` asks train for, as JSON types with the environment settings in canonical form: two
-    argument lists that ask for the same run give equal dicts, whatever their spelling or order."""
-    train = parse_argv(argv)
-    return json.loads(json.dumps({**dataclasses.asdict(train), "env": list(canonical_env(train.env))}))
+    """Returns :func:`settings_json` of a recorded argument list: two lists that ask for the same run give equal
+    dicts, whatever their spelling or order."""
+    return settings_json(parse_argv(argv))
+
+
+def command_line(settings: TrainSettings) -> list[str]:
+    """Returns the ``nav-gym train`` options that ask for `settings` (those that differ from the defaults)."""
+    return options_of(settings, TrainSettings(), repeated=("env",))
+
+
+def _parser_message(text: str) -> str:
+    """Returns the last line of the parser's output that says something before tyro's "For full helptext" hint
+    (which wraps over several lines when the program's path is long), box drawing dropped."""
+    lines = [line.strip(" \t│╭╮╰╯─-") for line in text.splitlines()]
+    hint = next((i for i, line in enumerate(lines) if line.startswith("For full helptext")), len(lines))
+    lines = [line for line in lines[:hint] if line]
+    return lines[-1] if lines else "(no output)"
+
+
+_BOOLEANS = {f.name for f in dataclasses.fields(TrainSettings) if "bool" in str(f.type)}
+
+
+def train_overrides(text: str) -> dict[str, Any]:
+    """Returns the fields that a text of further ``nav-gym train`` options (``--learning-starts 500 --her``)
+    sets, typed; ``env`` as KEY=VALUE texts, to add to a run's own. Each text is parsed once.
+
+    Raises ValueError naming ``train_args`` with the parser's own message for options ``nav-gym train``
+    does not take (older spellings included: those are read back from recorded runs only).
+    """
+    return dict(_parsed_overrides(text))
+
+
+@functools.lru_cache(maxsize=32)
+def _parsed_overrides(text: str) -> tuple[tuple[str, Any], ...]:
+    tokens = shlex.split(text)
+    stream = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(stream), contextlib.redirect_stderr(stream):
+            parsed = tyro.cli(TrainSettings, args=tokens)
+    except SystemExit:
+        raise ValueError(f"train_args: train.py rejects them: {_parser_message(stream.getvalue())}") from None
+    named = set()
+    for token in tokens:
+        if token.startswith("--"):
+            name = token[2:].partition("=")[0].replace("-", "_")
+            named.add(name[3:] if name.startswith("no_") and name[3:] in _BOOLEANS else name)
+    return tuple((name, getattr(parsed, name)) for name in sorted(named) if name in parsed.__dataclass_fields__)

@@ -10,14 +10,15 @@ stderr naming the parameter, with exit status 2.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import dataclasses
+from collections.abc import Iterable, Sequence
 from typing import Annotated, Any
 
 import tyro
 
 from nav_gym.envs.config import parse_setting
 
-__all__ = ["EnvSettings", "CommandError", "parse_env_setting", "env_settings"]
+__all__ = ["EnvSettings", "CommandError", "parse_env_setting", "env_settings", "options_of"]
 
 EnvSettings = Annotated[tuple[str, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="KEY=VALUE")]
 """The type of an ``--env`` option: KEY=VALUE texts, repeatable; :func:`env_settings` types them."""
@@ -47,3 +48,23 @@ def env_settings(texts: Iterable[str]) -> dict[str, Any]:
     """Returns the settings of repeated ``--env KEY=VALUE`` texts as a dict (a later KEY wins)."""
     return dict(parse_env_setting(text) for text in texts)
 
+
+
+def options_of(chosen: Any, defaults: Any, skip: Sequence[str] = (), repeated: Sequence[str] = ()) -> list[str]:
+    """Returns the options of a command dataclass `chosen` that differ from `defaults`: the command line that asks
+    for it (``--flag`` / ``--no-flag`` for booleans; a field in `repeated`, such as ``env``, once per value)."""
+    argv: list[str] = []
+    for field in dataclasses.fields(chosen):
+        value = getattr(chosen, field.name)
+        if field.name in skip or value == getattr(defaults, field.name):
+            continue
+        flag = f"--{field.name.replace('_', '-')}"
+        if isinstance(value, bool):
+            argv.append(flag if value else f"--no-{flag[2:]}")
+        elif isinstance(value, tuple) and field.name in repeated:
+            argv += [part for item in value for part in (flag, str(item))]
+        elif isinstance(value, tuple):
+            argv += [flag, *map(str, value)]
+        else:
+            argv += [flag, str(value)]
+    return argv

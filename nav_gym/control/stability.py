@@ -45,8 +45,11 @@ from __future__ import annotations
 import functools
 
 import numpy as np
+import pybullet as p
 
 from nav_gym.robots import PDGains, RiseGains, get_robot
+from nav_gym.sim.bullet_client import BulletClient
+from nav_gym.sim.simulation import with_armature
 
 __all__ = ["MAX_MARGIN", "N_SAMPLES", "nominal_mass_matrices", "inner_loop_margin"]
 
@@ -62,11 +65,6 @@ N_SAMPLES = 256
 def nominal_mass_matrices(robot_name: str, armature: float = 0.0) -> np.ndarray:
     """Returns M_nominal(q) of ``robot_name`` at N_SAMPLES seeded configurations, shape (N_SAMPLES, n, n),
     with ``armature`` on every arm joint as the simulation carries it (:func:`nav_gym.sim.simulation.with_armature`)."""
-    import pybullet as p
-    from nav_gym.sim.bullet_client import BulletClient
-
-    from nav_gym.sim.simulation import with_armature
-
     robot = get_robot(robot_name)
     n = robot.n_joints
     client = BulletClient(p.DIRECT)

@@ -31,10 +31,11 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from nav_gym.control.stability import MAX_MARGIN, inner_loop_margin
 from nav_gym.kinematics.model import SENSOR_LAYOUTS
 from nav_gym.robots import ROBOTS, PDGains, RiseGains
-from nav_gym.sim.scenes import SCENARIOS
 from nav_gym.sensing.sensor import SENSOR_TYPES
+from nav_gym.sim.scenes import SCENARIOS
 from nav_gym.sim.simulation import FRICTION_MODELS
 
 __all__ = ["EnvConfig", "SCENARIOS", "CONTROL_MODES", "INNER_LOOPS", "REWARD_TYPES", "RENAMED_VALUES", "SENSOR_LAYOUTS",
@@ -284,8 +285,6 @@ class EnvConfig:
     def _check_inner_loop_stability(self) -> None:
         """Raises ValueError unless the inner loop is stable at physics_dt for every dynamics draw
         (condition (S) of :mod:`nav_gym.control.stability`)."""
-        from nav_gym.control.stability import MAX_MARGIN, inner_loop_margin
-
         if self.randomize_dynamics:
             scale = min(self.mass_scale_range[0], self.inertia_scale_range[0])
             damping = self.joint_damping_range[1]

@@ -8,9 +8,9 @@ and the suite run itself (:mod:`nav_gym.evaluation.evaluator`), whose public nam
 """
 
 from nav_gym.evaluation.evaluator import (DEFAULT_EPISODES, DEFAULT_SEED, DEFAULT_SUITE, RECORD_KEYS, Interrupted,
-                                         Policy, PolicySpec, SetupError, builtin_policy_names, default_out_dir,
-                                         default_workers, evaluate, make_env, open_runner, resolve_policy,
-                                         resolve_scenarios, run_episode)
+                                          Policy, PolicySpec, SetupError, builtin_policy_names, default_out_dir,
+                                          default_workers, evaluate, make_env, open_runner, resolve_policy,
+                                          resolve_scenarios, run_episode)
 
 __all__ = ["DEFAULT_SEED", "DEFAULT_EPISODES", "DEFAULT_SUITE", "SetupError", "Interrupted", "Policy", "PolicySpec",
            "builtin_policy_names", "resolve_policy", "resolve_scenarios", "default_workers", "make_env",

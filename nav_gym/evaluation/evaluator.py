@@ -41,9 +41,9 @@ from nav_gym import reporting
 from nav_gym.evaluation.output import EvaluationOutput, OutputError
 from nav_gym.evaluation.progress import Progress
 from nav_gym.evaluation.runner import (DEFAULT_EPISODES, DEFAULT_SEED, DEFAULT_SUITE, RECORD_KEYS, Interrupted, Policy,
-                            PolicySpec, SetupError, _check_count, _init_worker, _run_in_worker, _Runner,
-                            builtin_policy_names, default_workers, make_env, open_runner, resolve_policy,
-                            resolve_scenarios, run_episode)
+                                       PolicySpec, SetupError, _check_count, _init_worker, _run_in_worker, _Runner,
+                                       builtin_policy_names, default_workers, make_env, open_runner, resolve_policy,
+                                       resolve_scenarios, run_episode)
 
 __all__ = ["DEFAULT_SEED", "DEFAULT_EPISODES", "DEFAULT_SUITE", "SetupError", "Interrupted", "Policy", "PolicySpec",
            "builtin_policy_names", "resolve_policy", "resolve_scenarios", "default_workers", "make_env",
