@@ -8,15 +8,14 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from nav_gym.validation import number, positive
+
 FloatArray = npt.NDArray[np.float64]
 
 
 def _check_h(h: float) -> float:
     """Returns ``h`` as a float after checking ``0 <= h < 1`` (eq. (5) needs h < 1)."""
-    h = float(h)
-    if not 0.0 <= h < 1.0:
-        raise ValueError(f"h must satisfy 0 <= h < 1, got {h!r}")
-    return h
+    return number("h", h, at_least=0, below=1)
 
 
 def _bump_argument(x: npt.ArrayLike) -> FloatArray:
@@ -29,9 +28,8 @@ def _bump_argument(x: npt.ArrayLike) -> FloatArray:
 
 def _check_sensor_ranges(r_s_min: float, r_s_max: float) -> tuple[float, float]:
     """Returns ``(r_s_min, r_s_max)`` after checking ``0 <= r_s_min < r_s_max``."""
-    r_s_min, r_s_max = float(r_s_min), float(r_s_max)
-    if not np.isfinite(r_s_max) or r_s_max <= 0.0:
-        raise ValueError(f"r_s_max must be positive and finite, got {r_s_max!r}")
+    r_s_max = positive("r_s_max", r_s_max)
+    r_s_min = float(r_s_min)
     if not 0.0 <= r_s_min < r_s_max:
         raise ValueError(f"r_s_min must satisfy 0 <= r_s_min < r_s_max = {r_s_max!r}, got {r_s_min!r}")
     return r_s_min, r_s_max
@@ -71,7 +69,4 @@ def _point(x: npt.ArrayLike, name: str, m: int) -> FloatArray:
 
 def _check_kappa(kappa: float) -> float:
     """Returns ``kappa`` as a float after checking it is positive and finite (eq. (8))."""
-    kappa = float(kappa)
-    if not np.isfinite(kappa) or kappa <= 0.0:
-        raise ValueError(f"kappa must be positive and finite, got {kappa!r}")
-    return kappa
+    return positive("kappa", kappa)

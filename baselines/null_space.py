@@ -21,6 +21,8 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
+from nav_gym.validation import non_negative, positive, positive_array
+
 FloatArray = npt.NDArray[np.float64]
 
 __all__ = [
@@ -46,14 +48,6 @@ def _jacobian(J_e: npt.ArrayLike) -> FloatArray:
     return J_e
 
 
-def _positive(value: npt.ArrayLike, name: str) -> FloatArray:
-    """Returns ``value`` as float64 after checking every entry is positive and finite."""
-    value = np.asarray(value, dtype=np.float64)
-    if np.any(~(value > 0.0)) or not np.all(np.isfinite(value)):
-        raise ValueError(f"{name} must be positive and finite")
-    return value
-
-
 def pseudo_inverse(J_e: npt.ArrayLike, damping: float = 0.0) -> FloatArray:
     """Returns J_e^+ = J_e^T (J_e J_e^T)^(-1) of eq. (30), (n, m), by a linear solve rather than an inverse.
 
@@ -61,10 +55,12 @@ def pseudo_inverse(J_e: npt.ArrayLike, damping: float = 0.0) -> FloatArray:
     ``J_e^T (J_e J_e^T + lambda^2 I)^(-1)``: a deviation from (30), for use when Remark 4's
     bound on the smallest singular value fails; it no longer satisfies (32) and (33) exactly.
     """
-    J_e = _jacobian(J_e)
-    damping = float(damping)
-    if not np.isfinite(damping) or damping < 0.0:
-        raise ValueError(f"damping must be non-negative and finite, got {damping!r}")
+    return _damped_inverse(_jacobian(J_e), non_negative("damping", damping))
+
+
+def _damped_inverse(J_e: FloatArray, damping: float) -> FloatArray:
+    """:func:`pseudo_inverse` unchecked (J_e float64 (m, n), damping >= 0), for the policy's per-observation path;
+    raises ValueError when J_e J_e^T is singular."""
     gram = J_e @ J_e.T + damping**2 * np.eye(J_e.shape[0])
     try:
         return np.linalg.solve(gram, J_e).T  # (J J^T)^(-1) J, transposed: the Gram matrix is symmetric
@@ -101,8 +97,8 @@ def sub_task_function(beta_i: npt.ArrayLike, k_h: float | npt.ArrayLike, alpha: 
     beta_i = np.asarray(beta_i, dtype=np.float64)
     if beta_i.ndim != 1:
         raise ValueError(f"beta_i must have shape (nd,), got {beta_i.shape}")
-    k_h = _positive(k_h, "k_h")
-    alpha = _positive(alpha, "alpha")
+    k_h = positive_array("k_h", k_h)
+    alpha = positive_array("alpha", alpha)
     return _sub_task_value(beta_i, np.broadcast_to(k_h, beta_i.shape).astype(np.float64),
                            np.broadcast_to(alpha, beta_i.shape).astype(np.float64))
 
@@ -136,8 +132,8 @@ def sub_task_jacobian(
         raise ValueError(
             f"shapes disagree: beta_i {beta_i.shape}, grad_beta_i {grad_beta_i.shape}, jacobians {jacobians.shape}"
         )
-    k_h = _positive(k_h, "k_h")
-    alpha = _positive(alpha, "alpha")
+    k_h = positive_array("k_h", k_h)
+    alpha = positive_array("alpha", alpha)
     return _sub_task_row(beta_i, grad_beta_i, jacobians, np.broadcast_to(k_h, beta_i.shape).astype(np.float64),
                          np.broadcast_to(alpha, beta_i.shape).astype(np.float64))
 
@@ -167,7 +163,7 @@ def null_space_controller(J_s: npt.ArrayLike, P: npt.ArrayLike, y_a: float, k_m:
     J_s = np.asarray(J_s, dtype=np.float64)
     if J_s.size != P.shape[0] or J_s.ndim > 2:
         raise ValueError(f"J_s must have shape ({P.shape[0]},) or (1, {P.shape[0]}), got {J_s.shape}")
-    k_m = float(_positive(k_m, "k_m"))
+    k_m = positive("k_m", k_m)
     return _null_space_command(np.ascontiguousarray(J_s.reshape(-1)), np.ascontiguousarray(P), float(y_a), k_m)
 
 

@@ -153,11 +153,11 @@ def test_saturate_rejects_bad_shapes_and_limits(u: np.ndarray, limits: np.ndarra
 
 
 @pytest.mark.parametrize("kwargs, message", [
-    (dict(dt=0.0), r"dt must be finite and > 0"),
-    (dict(dt=-1e-3), r"dt must be finite and > 0"),
-    (dict(eps=-1e-3), r"eps must be finite and >= 0"),
-    (dict(filter_bandwidth=0.0), r"filter_bandwidth must be finite and > 0"),
-    (dict(filter_bandwidth=-5.0), r"filter_bandwidth must be finite and > 0"),
+    (dict(dt=0.0), r"dt must be a finite number > 0"),
+    (dict(dt=-1e-3), r"dt must be a finite number > 0"),
+    (dict(eps=-1e-3), r"eps must be a finite number >= 0"),
+    (dict(filter_bandwidth=0.0), r"filter_bandwidth must be a finite number > 0"),
+    (dict(filter_bandwidth=-5.0), r"filter_bandwidth must be a finite number > 0"),
     (dict(block_size=0), r"block_size must be an integer >= 1"),
     (dict(n_joints=0), r"n_joints must be an integer >= 1"),
 ])
@@ -184,8 +184,8 @@ _LIMITS = ROBOTS["kuka_iiwa"].torque_limit_array()
     (dict(torque_scale=(1.0,) * 3), r"gains.torque_scale must have one entry per joint \(length 7\)"),
     (dict(k_c=(-1.0,) + (1.0,) * 6), r"gains.k_c must be finite and >= 0"),
     (dict(torque_scale=(0.0,) * 7), r"gains.torque_scale must be finite and > 0"),
-    (dict(upsilon_1=0.0), r"gains.upsilon_1 must be finite and > 0"),
-    (dict(upsilon_2=-1.0), r"gains.upsilon_2 must be finite and > 0"),
+    (dict(upsilon_1=0.0), r"gains.upsilon_1 must be a finite number > 0"),
+    (dict(upsilon_2=-1.0), r"gains.upsilon_2 must be a finite number > 0"),
 ])
 def test_rise_rejects_bad_gains(change: dict, message: str) -> None:
     with pytest.raises(ValueError, match=message):
@@ -194,7 +194,7 @@ def test_rise_rejects_bad_gains(change: dict, message: str) -> None:
 
 @pytest.mark.parametrize("cls, gains", [(RiseController, _RISE), (PDController, _PD)])
 def test_controllers_reject_bad_dt_and_limits(cls: type, gains: RiseGains | PDGains) -> None:
-    with pytest.raises(ValueError, match=r"dt must be finite and > 0"):
+    with pytest.raises(ValueError, match=r"dt must be a finite number > 0"):
         cls(gains, 0.0, _LIMITS)
     with pytest.raises(ValueError, match=r"torque_limits must be finite and > 0"):
         cls(gains, 1e-3, np.zeros(7))

@@ -255,8 +255,8 @@ def test_relabelling_recomputes_reference_action_and_residual_for_the_new_goal()
     ("her", True, "her=True needs observation='goal_dict'"),
     ("n_step_return", 0, "n_step_return must be an integer >= 1"),
     ("critic_burn_in_until", -1, "critic_burn_in_until must be an integer >= 0"),
-    ("warmup_zero_fraction", 1.5, "warmup_zero_fraction must be in [0, 1]"),
-    ("warmup_noise_std", 2.0, "warmup_noise_std must be in [0, 1]"),
+    ("warmup_zero_fraction", 1.5, "warmup_zero_fraction must be a finite number in [0, 1], got 1.5"),
+    ("warmup_noise_std", 2.0, "warmup_noise_std must be a finite number in [0, 1], got 2.0"),
     ("log_std_init", 5.0, "log_std_init must be None or in [-20, 2]"),
     ("ent_coef", "auto_x", "ent_coef must be"),
 ])

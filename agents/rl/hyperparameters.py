@@ -20,19 +20,10 @@ from stable_baselines3.common.noise import NormalActionNoise
 
 from agents.rl.algorithms import ResidualSAC, ResidualTD3
 from agents.rl.observation import OBSERVATION_MODES
+from nav_gym.validation import fraction, non_negative, non_negative_int, positive, positive_int
 
 __all__ = ["HYPERPARAMETERS", "ALGORITHMS", "SACHyperparameters", "TD3Hyperparameters", "PPOHyperparameters",
            "Hyperparameters", "PURE_RL_DEFAULTS", "pure_rl_hyperparameters", "algorithm_class"]
-
-
-def _check_positive_int(name: str, value: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-
-
-def _check_fraction(name: str, value: float, low_open: bool = True) -> None:
-    if not isinstance(value, (int, float)) or not (0.0 < value <= 1.0 if low_open else 0.0 <= value <= 1.0):
-        raise ValueError(f"{name} must be in {'(0, 1]' if low_open else '[0, 1]'}, got {value!r}")
 
 
 def _check_net_arch(value: tuple[int, ...]) -> None:
@@ -105,8 +96,8 @@ class SACHyperparameters(_OffPolicyHyperparameters):
     """SAC (Haarnoja et al. 2018) settings of a residual run.
 
     Started from rl-baselines3-zoo ``hyperparams/sac.yml`` ``FetchReach-v1`` (batch_size 256,
-    ent_coef "auto", HER "future" 4). Deviations, each for the residual's start (issue 7,
-    README "Residual RL"): learning_rate 3e-4 (SB3's default; the zoo's 1e-3 moved the actor
+    ent_coef "auto", HER "future" 4). Deviations, each for the residual's start (README
+    "Residual RL"): learning_rate 3e-4 (SB3's default; the zoo's 1e-3 moved the actor
     at once), gamma 0.99, flat observation with 3-step returns instead of HER, reference
     warm-up and critic burn-in (:mod:`agents.rl.algorithms`), a small initial spread
     (``log_std_init``) and entropy coefficient (``ent_coef="auto_0.01"``), one gradient step
@@ -172,11 +163,9 @@ class TD3Hyperparameters(_OffPolicyHyperparameters):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        _check_positive_int("policy_delay", self.policy_delay)
+        positive_int("policy_delay", self.policy_delay)
         for name in ("target_policy_noise", "target_noise_clip", "action_noise_std"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or value < 0:
-                raise ValueError(f"{name} must be a number >= 0, got {value!r}")
+            non_negative(name, getattr(self, name))
 
 
 PURE_RL_DEFAULTS: dict[str, Any] = {"learning_starts": 1000, "warmup_zero_fraction": 0.0, "critic_burn_in_until": 0,
@@ -233,12 +222,11 @@ class PPOHyperparameters:
 
     def __post_init__(self) -> None:
         for name in ("n_steps", "batch_size", "n_epochs"):
-            _check_positive_int(name, getattr(self, name))
-        _check_learning_rate(self.learning_rate)
-        _check_fraction("gamma", self.gamma)
-        _check_fraction("gae_lambda", self.gae_lambda, low_open=False)
-        if not isinstance(self.clip_range, (int, float)) or self.clip_range <= 0:
-            raise ValueError(f"clip_range must be > 0, got {self.clip_range!r}")
+            positive_int(name, getattr(self, name))
+        positive("learning_rate", self.learning_rate)
+        fraction("gamma", self.gamma)
+        fraction("gae_lambda", self.gae_lambda, open_at_zero=False)
+        positive("clip_range", self.clip_range)
         _check_net_arch(self.net_arch)
 
 
@@ -250,21 +238,11 @@ def _is_float(text: str) -> bool:
     return True
 
 
-def _check_learning_rate(value: float) -> None:
-    if not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
-        raise ValueError(f"learning_rate must be a finite number > 0, got {value!r}")
-
-
-def _check_non_negative_int(name: str, value: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-        raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
-
-
 def _common_off_policy_checks(hp: Any) -> None:
     for name in ("buffer_size", "batch_size", "train_freq", "her_n_sampled_goal", "n_step_return"):
-        _check_positive_int(name, getattr(hp, name))
+        positive_int(name, getattr(hp, name))
     for name in ("learning_starts", "critic_burn_in_until"):
-        _check_non_negative_int(name, getattr(hp, name))
+        non_negative_int(name, getattr(hp, name))
     if hp.observation not in OBSERVATION_MODES:
         raise ValueError(f"observation must be one of {list(OBSERVATION_MODES)}, got {hp.observation!r}")
     if hp.her and hp.observation != "goal_dict":
@@ -272,17 +250,15 @@ def _common_off_policy_checks(hp: Any) -> None:
     if hp.n_step_return > 1 and hp.observation != "flat":
         raise ValueError(f"n_step_return must be 1 with observation={hp.observation!r} (SB3's n-step returns need a "
                          f"flat Box observation), got {hp.n_step_return}")
-    _check_fraction("warmup_zero_fraction", hp.warmup_zero_fraction, low_open=False)
-    _check_fraction("actor_learning_rate_factor", hp.actor_learning_rate_factor)
-    if not (isinstance(hp.warmup_noise_std, (int, float)) and not isinstance(hp.warmup_noise_std, bool)
-            and 0.0 <= hp.warmup_noise_std <= 1.0):
-        raise ValueError(f"warmup_noise_std must be in [0, 1] (residual units), got {hp.warmup_noise_std!r}")
+    fraction("warmup_zero_fraction", hp.warmup_zero_fraction, open_at_zero=False)
+    fraction("actor_learning_rate_factor", hp.actor_learning_rate_factor)
+    fraction("warmup_noise_std", hp.warmup_noise_std, open_at_zero=False)  # residual units
     if isinstance(hp.gradient_steps, bool) or not isinstance(hp.gradient_steps, int) or hp.gradient_steps == 0 \
             or hp.gradient_steps < -1:
         raise ValueError(f"gradient_steps must be an integer >= 1 or -1 (as many as env steps), got {hp.gradient_steps!r}")
-    _check_learning_rate(hp.learning_rate)
-    _check_fraction("tau", hp.tau)
-    _check_fraction("gamma", hp.gamma)
+    positive("learning_rate", hp.learning_rate)
+    fraction("tau", hp.tau)
+    fraction("gamma", hp.gamma)
     _check_net_arch(hp.net_arch)
     if hp.her_goal_selection_strategy not in ("future", "final", "episode"):
         raise ValueError("her_goal_selection_strategy must be one of ['future', 'final', 'episode'], got "

@@ -24,7 +24,6 @@ unwrapped environment.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -34,6 +33,7 @@ from gymnasium import spaces
 
 from baselines.reference import ReferencePolicy
 from nav_gym.evaluation.policies import Policy, diagnostics_of
+from nav_gym.validation import non_negative, positive
 
 __all__ = ["ResidualActionWrapper", "REFERENCE_KEY", "APPLIED_ACTION_KEY", "DEFAULT_RESIDUAL_SCALE",
            "DEFAULT_GOAL_GATE_RADIUS", "combine_actions", "goal_gate", "augment_observation",
@@ -51,22 +51,6 @@ published residual methods' 0.03-0.3; measured against 0.5 in docs/tuning-log.md
 
 DEFAULT_GOAL_GATE_RADIUS = 0.1
 """Distance to the goal (m) within which the residual fades out linearly (see the module)."""
-
-
-def validate_scale(scale: float) -> float:
-    """Returns ``scale`` as a float; raises ValueError naming it unless it is finite and > 0."""
-    if isinstance(scale, bool) or not isinstance(scale, (int, float, np.floating, np.integer)) \
-            or not math.isfinite(float(scale)) or float(scale) <= 0.0:
-        raise ValueError(f"scale (the residual scale) must be a finite number > 0, got {scale!r}")
-    return float(scale)
-
-
-def validate_goal_gate_radius(radius: float) -> float:
-    """Returns ``radius`` as a float; raises ValueError naming it unless it is finite and >= 0."""
-    if isinstance(radius, bool) or not isinstance(radius, (int, float, np.floating, np.integer)) \
-            or not math.isfinite(float(radius)) or float(radius) < 0.0:
-        raise ValueError(f"goal_gate_radius must be a finite number >= 0 (m; 0: no gate), got {radius!r}")
-    return float(radius)
 
 
 def goal_gate(observation: dict[str, np.ndarray], radius: float) -> np.ndarray:
@@ -136,8 +120,8 @@ class ResidualActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.utils.RecordConstructorArgs.__init__(self, scale=scale, reference=reference,
                                                  goal_gate_radius=goal_gate_radius)
         gym.Wrapper.__init__(self, env)
-        self.scale = validate_scale(scale)
-        self.goal_gate_radius = validate_goal_gate_radius(goal_gate_radius)
+        self.scale = positive("scale", scale)
+        self.goal_gate_radius = non_negative("goal_gate_radius", goal_gate_radius)  # m; 0: no gate
         action_space = env.action_space
         if not isinstance(action_space, spaces.Box):
             raise TypeError(f"the residual wrapper needs a Box action space, got {type(action_space).__name__}")

@@ -37,6 +37,7 @@ from nav_gym.evaluation.runner import DEFAULT_EPISODES, DEFAULT_SEED
 from nav_gym.evaluation.suites import REFERENCE_POLICIES, SETTINGS
 from nav_gym.reporting import write_json
 from nav_gym.robots import ROBOTS
+from nav_gym.validation import integer, non_negative_int
 
 __all__ = ["Method", "METHODS", "StudyConfig", "Task", "plan", "train_settings", "comparable", "is_done", "read_json",
            "write_json_atomic", "append_event"]
@@ -65,11 +66,6 @@ METHODS: dict[str, Method] = {
 """Every method the study knows, by name."""
 
 DEFAULT_METHODS = ("residual_sac", "pure_sac", "residual_td3") + REFERENCE_POLICIES
-
-
-def _count(name: str, value: Any, lowest: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < lowest:
-        raise ValueError(f"{name} must be an integer >= {lowest}, got {value!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -121,9 +117,9 @@ class StudyConfig:
                 raise ValueError(f"methods must be drawn from {list(METHODS)}, got {name!r}")
         for name, lowest in (("timesteps", 1), ("eval_episodes", 1), ("curve_every", 1), ("curve_episodes", 1),
                              ("max_episode_steps", 1), ("eval_seed", 0)):
-            _count(name, getattr(self, name), lowest)
+            integer(name, getattr(self, name), at_least=lowest)
         for seed in self.seeds:
-            _count("seeds", seed, 0)
+            non_negative_int("seeds", seed)
             if seed + 10_001 >= self.eval_seed:
                 raise ValueError(f"seeds must be < eval_seed - 10001 = {self.eval_seed - 10_001} (a run's "
                                  f"evaluation env uses seed + 10000), got {seed}")

@@ -30,6 +30,7 @@ import dataclasses
 import json
 import os
 import sys
+from collections.abc import Callable
 from typing import Any
 
 import torch
@@ -38,7 +39,6 @@ from stable_baselines3.common.callbacks import CallbackList
 from agents.rl import run_files as layout
 from agents.rl.hyperparameters import HYPERPARAMETERS, pure_rl_hyperparameters
 from agents.rl.loading import make_env_id
-from agents.rl.residual import validate_goal_gate_radius, validate_scale
 from agents.training.checkpoints import AtomicCheckpointCallback, atomic_write_json, remove_temporaries, save_checkpoint
 from agents.training.resume import ResumeError, adopt_saved, load_newest, restore_buffer, resume_source, run_config
 from agents.training.sb3 import make_callbacks, make_model, make_training_venv, make_vec_normalize
@@ -49,6 +49,7 @@ from nav_gym.cli.settings import CommandError, env_settings
 from nav_gym.envs.config import SCENARIOS, EnvConfig
 from nav_gym.evaluation.runner import DEFAULT_SEED
 from nav_gym.robots import ROBOTS
+from nav_gym.validation import non_negative, non_negative_int, positive, positive_int
 
 __all__ = ["train"]
 
@@ -119,27 +120,25 @@ def _validate(args: TrainSettings) -> None:
     if args.algo not in HYPERPARAMETERS:
         raise CommandError(f"--algo must be one of {list(HYPERPARAMETERS)}, got {args.algo!r}")
     for name in ("total_timesteps", "n_envs", "max_episode_steps", "eval_episodes", "torch_threads"):
-        value = getattr(args, name)
-        if value <= 0:
-            raise CommandError(f"--{name.replace('_', '-')} must be > 0, got {value}")
+        _option(positive_int, args, name)
     for name in ("eval_freq", "checkpoint_freq"):
-        value = getattr(args, name)
-        if value < 0:
-            raise CommandError(f"--{name.replace('_', '-')} must be >= 0, got {value}")
+        _option(non_negative_int, args, name)
     highest = args.seed + 10_000 + max(args.eval_episodes, 1)
     if args.seed < 0 or highest >= DEFAULT_SEED:
         raise CommandError(f"--seed must be in [0, {DEFAULT_SEED - 10_000 - max(args.eval_episodes, 1) - 1}] so that "
                            f"training never uses the evaluation seeds (>= {DEFAULT_SEED}), got {args.seed}")
     if args.residual:
-        try:
-            validate_scale(args.residual_scale)
-        except ValueError:
-            raise CommandError(f"--residual-scale must be a finite number > 0, got {args.residual_scale}") from None
-        try:
-            validate_goal_gate_radius(args.goal_gate_radius)
-        except ValueError:
-            raise CommandError(f"--goal-gate-radius must be a finite number >= 0 (m), got {args.goal_gate_radius}") \
-                from None
+        _option(positive, args, "residual_scale")
+        _option(non_negative, args, "goal_gate_radius")
+
+
+def _option(check: Callable[[str, Any], Any], args: TrainSettings, name: str) -> None:
+    """Applies a :mod:`nav_gym.validation` check to the option ``--name``: its error, naming the flag and the
+    allowed range, becomes a CommandError."""
+    try:
+        check(f"--{name.replace('_', '-')}", getattr(args, name))
+    except ValueError as error:
+        raise CommandError(str(error)) from None
 
 
 # ---------------------------------------------------------------------------------------------- the run

@@ -16,20 +16,11 @@ deviation*, a field of :class:`ReferenceConfig` that :meth:`ReferenceConfig.as_p
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Any
 
+from nav_gym.validation import non_negative, number, positive
+
 __all__ = ["ReferenceConfig"]
-
-
-def _check_positive(name: str, value: Any) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-
-
-def _check_non_negative(name: str, value: Any) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,12 +95,10 @@ class ReferenceConfig:
         for name in ("preserve_direction", "null_space_budget"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
-        for name in ("kappa", "K_e", "k_m", "k_h", "alpha", "delta", "max_gain_ratio"):
-            _check_positive(name, getattr(self, name))
-        _check_non_negative("damping", self.damping)
-        _check_non_negative("joint_limit_margin", self.joint_limit_margin)
-        _check_non_negative("speed_floor", self.speed_floor)
-        if self.max_gain_ratio < 1.0:
-            raise ValueError(f"max_gain_ratio must be >= 1, got {self.max_gain_ratio!r}")
+        for name in ("kappa", "K_e", "k_m", "k_h", "alpha", "delta"):
+            positive(name, getattr(self, name))
+        number("max_gain_ratio", self.max_gain_ratio, at_least=1)
+        for name in ("damping", "joint_limit_margin", "speed_floor"):
+            non_negative(name, getattr(self, name))
 
 

@@ -64,6 +64,7 @@ from baselines.navigation.function import (
 )
 from baselines.null_space import (
     _command,
+    _damped_inverse,
     _null_space_command,
     _projector,
     _sub_task_row,
@@ -316,13 +317,14 @@ class ReferencePolicy:
 
     def _inverse(self, J: FloatArray, damping: float) -> FloatArray:
         """Returns pseudo_inverse(J, damping) (30); if J J^T is exactly singular and no damping is
-        set, the damped inverse with lambda = delta (a deviation, flagged by ``singular``)."""
+        set, the damped inverse with lambda = delta (a deviation, flagged by ``singular``). Unchecked:
+        J comes from the kinematic model, damping and delta from the checked ReferenceConfig."""
         try:
-            return pseudo_inverse(J, damping)
+            return _damped_inverse(J, damping)
         except ValueError:
             if damping > 0.0:
                 raise
-            return pseudo_inverse(J, self.config.delta)
+            return _damped_inverse(J, self.config.delta)
 
     def action_from_command(self, u: npt.ArrayLike) -> np.ndarray:
         """Returns the velocity-mode action clip(u / velocity_limits, -1, 1) as float32 (with

@@ -19,16 +19,9 @@ import numpy as np
 import scipy.linalg
 
 from nav_gym.robots import PDGains, RiseGains
+from nav_gym.validation import non_negative, positive, positive_int
 
 __all__ = ["saturate", "TrajectoryGenerator", "RiseController", "PDController"]
-
-
-def _positive(name: str, value: float) -> float:
-    """Returns ``value`` as a float; raises ValueError unless it is finite and > 0."""
-    value = float(value)
-    if not np.isfinite(value) or value <= 0.0:
-        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
-    return value
 
 
 def _per_joint(name: str, values: Sequence[float] | np.ndarray, n: int, minimum: float, strict: bool) -> np.ndarray:
@@ -107,18 +100,11 @@ class TrajectoryGenerator:
     """
 
     def __init__(self, n_joints: int, dt: float, eps: float, filter_bandwidth: float, block_size: int) -> None:
-        if int(n_joints) != n_joints or n_joints < 1:
-            raise ValueError(f"n_joints must be an integer >= 1, got {n_joints!r}")
-        if int(block_size) != block_size or block_size < 1:
-            raise ValueError(f"block_size must be an integer >= 1, got {block_size!r}")
-        eps = float(eps)
-        if not np.isfinite(eps) or eps < 0.0:
-            raise ValueError(f"eps must be finite and >= 0, got {eps!r}")
-        self.n_joints = int(n_joints)
-        self.dt = _positive("dt", dt)
-        self.eps = eps
-        self.filter_bandwidth = wf = _positive("filter_bandwidth", filter_bandwidth)
-        self.block_size = int(block_size)
+        self.n_joints = positive_int("n_joints", n_joints)
+        self.dt = positive("dt", dt)
+        self.eps = eps = non_negative("eps", eps)
+        self.filter_bandwidth = wf = positive("filter_bandwidth", filter_bandwidth)
+        self.block_size = positive_int("block_size", block_size)
 
         # Continuous model x' = A x + B w, x = (y1, y2, y3, z).
         a = np.array([[-wf, 0.0, 0.0, 0.0],
@@ -235,14 +221,14 @@ class RiseController:
     """
 
     def __init__(self, gains: RiseGains, dt: float, torque_limits: np.ndarray) -> None:
-        self.dt = _positive("dt", dt)
+        self.dt = positive("dt", dt)
         self.torque_limits = _torque_limits(torque_limits)
         n = self.torque_limits.shape[0]
         k_c = _per_joint("gains.k_c", gains.k_c, n, 0.0, strict=False)
         lam = _per_joint("gains.lambda_", gains.lambda_, n, 0.0, strict=False)
         scale = _per_joint("gains.torque_scale", gains.torque_scale, n, 0.0, strict=True)
-        self.upsilon_1 = _positive("gains.upsilon_1", gains.upsilon_1)
-        self.upsilon_2 = _positive("gains.upsilon_2", gains.upsilon_2)
+        self.upsilon_1 = positive("gains.upsilon_1", gains.upsilon_1)
+        self.upsilon_2 = positive("gains.upsilon_2", gains.upsilon_2)
         self.gains = gains
         self.n_joints = n
         # Precomputed per-joint factors. The integrals are kept as running sums of e2 and Sgn(e2)
@@ -341,7 +327,7 @@ class PDController:
     """
 
     def __init__(self, gains: PDGains, dt: float, torque_limits: np.ndarray) -> None:
-        self.dt = _positive("dt", dt)
+        self.dt = positive("dt", dt)
         self.torque_limits = _torque_limits(torque_limits)
         n = self.torque_limits.shape[0]
         self._kp = _per_joint("gains.kp", gains.kp, n, 0.0, strict=False)

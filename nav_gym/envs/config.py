@@ -37,6 +37,7 @@ from nav_gym.robots import ROBOTS, PDGains, RiseGains
 from nav_gym.sensing.sensor import SENSOR_TYPES
 from nav_gym.sim.scenes import SCENARIOS
 from nav_gym.sim.simulation import FRICTION_MODELS
+from nav_gym.validation import fraction, non_negative, number, positive, positive_int
 
 __all__ = ["EnvConfig", "SCENARIOS", "CONTROL_MODES", "INNER_LOOPS", "REWARD_TYPES", "RENAMED_VALUES", "SENSOR_LAYOUTS",
            "MAX_SETTLE_STEPS", "BOOL_FIELDS", "parse_setting"]
@@ -61,16 +62,6 @@ _FALSE_TEXT = ("false", "0", "no", "off")
 def _is_number(value: object) -> bool:
     """Returns True for a finite real number that is not a bool (True would pass as 1)."""
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def _positive(name: str, value: float) -> None:
-    if not (_is_number(value) and value > 0):
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-
-
-def _non_negative(name: str, value: float) -> None:
-    if not (_is_number(value) and value >= 0):
-        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
 
 
 def _range(name: str, value: tuple[float, float], lowest: float = -math.inf) -> None:
@@ -173,18 +164,16 @@ class EnvConfig:
             raise ValueError(f"n_sensors must be >= 2 with sensor_layout='surface' (x_e and one surface point), "
                              f"got {self.n_sensors}")
         for name in ("n_sensors", "rays_per_sensor"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+            positive_int(name, getattr(self, name))
         if self.n_sensors * self.rays_per_sensor > 100_000:
             raise ValueError("n_sensors * rays_per_sensor must be <= 100000, got "
                              f"{self.n_sensors * self.rays_per_sensor}")
-        _non_negative("sensor_range_min", self.sensor_range_min)
-        _positive("sensor_range_max", self.sensor_range_max)
+        non_negative("sensor_range_min", self.sensor_range_min)
+        positive("sensor_range_max", self.sensor_range_max)
         if self.sensor_range_min >= self.sensor_range_max:
             raise ValueError("sensor_range_min must be < sensor_range_max (r_s,min < r_s,max), got "
                              f"{self.sensor_range_min} >= {self.sensor_range_max}")
-        _positive("workspace_radius", self.workspace_radius)
+        positive("workspace_radius", self.workspace_radius)
         if self.workspace_radius <= self.sensor_range_max:
             raise ValueError("workspace_radius must be > sensor_range_max (r_w > r_s,max, eq. 6), got "
                              f"{self.workspace_radius} <= {self.sensor_range_max}")
@@ -192,7 +181,7 @@ class EnvConfig:
                 not isinstance(self.workspace_center, (tuple, list)) or len(self.workspace_center) != 3
                 or not all(_is_number(v) for v in self.workspace_center)):
             raise ValueError(f"workspace_center must be None or 3 finite numbers, got {self.workspace_center!r}")
-        _non_negative("sensor_noise_std", self.sensor_noise_std)
+        non_negative("sensor_noise_std", self.sensor_noise_std)
         if self.sensor_noise_std > self.sensor_range_max:
             raise ValueError("sensor_noise_std must be <= sensor_range_max (a noise wider than the ray carries no "
                              f"range and overflows the normalised reading), got {self.sensor_noise_std} > "
@@ -201,28 +190,25 @@ class EnvConfig:
         if centre + self.workspace_radius + 0.5 >= FLOAT32_MAX:
             raise ValueError("workspace_center and workspace_radius must keep the float32 position space finite, "
                              f"got |x_w| {centre} and r_w {self.workspace_radius}")
-        if not (_is_number(self.sensor_dropout) and 0.0 <= self.sensor_dropout < 1.0):
-            raise ValueError(f"sensor_dropout must be in [0, 1), got {self.sensor_dropout!r}")
-        _positive("control_frequency", self.control_frequency)
-        _positive("physics_frequency", self.physics_frequency)
+        number("sensor_dropout", self.sensor_dropout, at_least=0, below=1)
+        positive("control_frequency", self.control_frequency)
+        positive("physics_frequency", self.physics_frequency)
         ratio = self.physics_frequency / self.control_frequency
         if ratio < 1 or abs(ratio - round(ratio)) > 1e-9:
             raise ValueError("physics_frequency must be a whole multiple (>= 1) of control_frequency, got "
                              f"{self.physics_frequency} / {self.control_frequency} = {ratio}")
-        _non_negative("settle_time", self.settle_time)
-        _non_negative("armature", self.armature)
+        non_negative("settle_time", self.settle_time)
+        non_negative("armature", self.armature)
         _choice("joint_friction_model", self.joint_friction_model, FRICTION_MODELS)
         if self.joint_friction_model == "smooth" and self.armature == 0:
             raise ValueError("joint_friction_model='smooth' needs armature > 0 (its stability rests on the "
                              "armature); use joint_friction_model='constraint' with armature=0")
-        if not (isinstance(self.torque_action_scale, (int, float)) and 0.0 < self.torque_action_scale <= 1.0):
-            raise ValueError(f"torque_action_scale must be in (0, 1] (a fraction of the torque limits), "
-                             f"got {self.torque_action_scale!r}")
+        fraction("torque_action_scale", self.torque_action_scale)  # of the torque limits
         if self.settle_time * self.physics_frequency > MAX_SETTLE_STEPS:
             raise ValueError(f"settle_time * physics_frequency must be <= {MAX_SETTLE_STEPS} physics steps (a reset "
                              f"bounded in time), got {self.settle_time} s * {self.physics_frequency} Hz")
-        _non_negative("trajectory_eps", self.trajectory_eps)
-        _positive("trajectory_bandwidth", self.trajectory_bandwidth)
+        non_negative("trajectory_eps", self.trajectory_eps)
+        positive("trajectory_bandwidth", self.trajectory_bandwidth)
         if self.trajectory_bandwidth / self.physics_frequency > math.pi:
             raise ValueError("trajectory_bandwidth must be <= pi * physics_frequency (the generator (24) resolved "
                              f"at the physics step), got {self.trajectory_bandwidth} rad/s at "
@@ -239,7 +225,7 @@ class EnvConfig:
         _range("joint_friction_range", self.joint_friction_range, lowest=0.0)
         _range("payload_mass_range", self.payload_mass_range, lowest=0.0)
         for name in ("progress_weight", "distance_weight", "success_reward", "collision_penalty", "boundary_penalty"):
-            _non_negative(name, getattr(self, name))
+            non_negative(name, getattr(self, name))
         if self.reward_type == "progress":
             progress = self.progress_weight * self.max_goal_distance
             # A boundary exit can coincide with x_e on the goal (another detection point outside): it
@@ -261,8 +247,8 @@ class EnvConfig:
             raise ValueError("distance_weight, progress_weight, success_reward, collision_penalty and boundary_penalty "
                              "must keep the "
                              f"reward finite in float32 (|reward| up to {largest:.3g})")
-        _positive("goal_tolerance", self.goal_tolerance)
-        _positive("unstable_velocity_factor", self.unstable_velocity_factor)
+        positive("goal_tolerance", self.goal_tolerance)
+        positive("unstable_velocity_factor", self.unstable_velocity_factor)
         if self.unstable_velocity_factor < 1.0:
             raise ValueError("unstable_velocity_factor must be >= 1 (Sat (25) commands up to 1 x the velocity "
                              f"limits), got {self.unstable_velocity_factor}")

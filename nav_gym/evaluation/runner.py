@@ -16,15 +16,15 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
-import numpy as np
 
 import nav_gym
-from nav_gym.evaluation import policies
-from nav_gym.evaluation.policies import Policy
 from nav_gym.envs.config import SCENARIOS, EnvConfig
+from nav_gym.evaluation import policies
 from nav_gym.evaluation.episode import RECORD_KEYS, run_episode
-from nav_gym.robots import ROBOTS
+from nav_gym.evaluation.policies import Policy
 from nav_gym.evaluation.suites import DEFAULT_SUITE
+from nav_gym.robots import ROBOTS
+from nav_gym.validation import integer
 
 __all__ = ["DEFAULT_SEED", "DEFAULT_EPISODES", "DEFAULT_SUITE", "SetupError", "Interrupted", "Policy", "PolicySpec",
            "builtin_policy_names", "resolve_policy", "resolve_scenarios", "default_workers", "make_env",
@@ -289,7 +289,9 @@ def _run_in_worker(scenario: str, index: int, seed: int):
 
 
 def _check_count(name: str, value: Any, lowest: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lowest:
-        raise SetupError(f"{name} must be an integer >= {lowest}, got {value!r}")
-    return int(value)
+    """Returns `value` as an int (:func:`nav_gym.validation.integer`); its error is a SetupError."""
+    try:
+        return integer(name, value, at_least=lowest)
+    except ValueError as error:
+        raise SetupError(str(error)) from None
 
