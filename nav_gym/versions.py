@@ -6,7 +6,7 @@ produced on it can still be reproduced with ``gym.make(<old id>)``; keywords giv
 still override them.
 
 ## Version History
-* ``v1``: every changed default of the second round (listed in ``V0_SETTINGS``, whose values are
+* ``v1``: every changed default of v1 (listed in ``V0_SETTINGS``, whose values are
   v0's). The progress reward (``reward_type="progress"``, ``collision_penalty`` and
   ``boundary_penalty`` 30 and 40), and leaving the workspace sphere ends the episode
   (``terminate_on_boundary``). Physics at 500 Hz instead of 1 kHz, with an armature of 0.1 kg m^2 on every joint (and
@@ -34,19 +34,19 @@ ENV_ID_V0 = "NavGym/RedundantArmNav-v0"
 """The first id, kept so that results produced on it can be reproduced."""
 
 V0_SETTINGS: dict[str, Any] = {
-    # The reward (issue 7): v0 paid -|x_e - x*| per step, so ending an episode by a collision paid
+    # The reward: v0 paid -|x_e - x*| per step, so ending an episode by a collision paid
     # more than carrying on from far away; v1 pays progress (nav_gym.envs.reward) and ends on a boundary exit.
     "reward_type": "dense",
     "collision_penalty": 10.0,
     "boundary_penalty": 1.0,
     "terminate_on_boundary": False,
-    # Environment speed (issue 12): 500 Hz physics with armature, a short settle from a warm start.
+    # Environment speed: 500 Hz physics with armature, a short settle from a warm start.
     "physics_frequency": 1000.0,
     "armature": 0.0,
     "joint_friction_model": "constraint",
     "settle_time": 1.0,
     "gravity_warm_start": False,
-    # A usable torque mode (issue 9).
+    # A usable torque mode: actions a fraction of the torque limits, on top of gravity compensation.
     "torque_action_scale": 1.0,
     "gravity_compensation": False,
 }

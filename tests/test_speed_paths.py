@@ -1,4 +1,4 @@
-"""The fast paths of issue 12 give the results of the slow ones, bit for bit where they claim it.
+"""The environment's fast paths give the results of the slow ones, bit for bit where they claim it.
 
 World reuse (restored saved state instead of a rebuild), the compiled RISE step, the ray and
 clearance pruning, the gravity torque, the armature, the warm start, and the v1 torque mode.
