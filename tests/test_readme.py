@@ -94,7 +94,7 @@ def test_the_readme_stays_short():
 
 def _suite_table_rows() -> dict[tuple[str, str, str], list[str]]:
     """The committed suite table the README's key results cite, by (robot, policy, scenario)."""
-    cited = re.search(r"python scripts/suite_table\.py (results/reference_suite/[\w./-]+)", README)
+    cited = re.search(r"python (?:scripts)/suite_table\.py (results/reference_suite/[\w./-]+)", README)
     assert cited, "the README's key results name the command that made the reference suite table"
     rows = _table((ROOT / cited[1] / "table.md").read_text(), "| env | robot | policy | scenario |")
     return {(row[1], row[2], row[3]): row for row in rows}
@@ -161,7 +161,7 @@ def test_documents_speak_of_the_software_not_of_the_team(path: Path):
 def test_the_checks_catch_what_they_are_for(tmp_path: Path):
     assert PROCESS_WORDS.search("in the third session") and PROCESS_WORDS.search("see issue 7")
     assert PROCESS_WORDS.search("the first round's suite") and not PROCESS_WORDS.search("--rounds 20")
-    assert LINK.findall("see [the docs](docs/a.md#b) and [Ray](https://docs.ray.io)") == ["docs/a.md#b",
+    assert LINK.findall("see [the docs](docs/environment.md#spaces) and [Ray](https://docs.ray.io)") == ["docs/environment.md#spaces",
                                                                                          "https://docs.ray.io"]
     assert _table("x\n\n| a | b |\n|---|---|\n| 1 | 2 |\n\nafter", "| a |") == [["1", "2"]]
     assert _section("## A\ntext\n### B\nmore", "## A").strip() == "text"
