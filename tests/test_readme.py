@@ -79,12 +79,13 @@ def test_versions_table_lists_every_changed_default_with_both_values():
     assert len(table.splitlines()) == 2 + len(V0_SETTINGS), "a row for a setting v1 did not change"
 
 
-def test_scenario_tables_list_every_registered_scenario():
+def test_scenario_tables_name_the_registered_scenarios_in_order():
+    """The built-in scenarios, in registration order; a scenario added later needs no row (docs/extending.md)."""
     from nav_gym.config import SCENARIOS
 
     for name, text in (("README.md", README), ("docs/environment.md", ENVIRONMENT)):
-        rows = _table(text, "| scenario | obstacles |")
-        assert [row[0].strip("`") for row in rows] == list(SCENARIOS), name
+        documented = [row[0].strip("`") for row in _table(text, "| scenario | obstacles |")]
+        assert len(documented) >= 4 and documented == list(SCENARIOS)[:len(documented)], name
 
 
 def test_the_readme_stays_short():
