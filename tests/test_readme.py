@@ -81,7 +81,7 @@ def test_versions_table_lists_every_changed_default_with_both_values():
 
 def test_scenario_tables_name_the_registered_scenarios_in_order():
     """The built-in scenarios, in registration order; a scenario added later needs no row (docs/extending.md)."""
-    from nav_gym.config import SCENARIOS
+    from nav_gym.envs.config import SCENARIOS
 
     for name, text in (("README.md", README), ("docs/environment.md", ENVIRONMENT)):
         documented = [row[0].strip("`") for row in _table(text, "| scenario | obstacles |")]
