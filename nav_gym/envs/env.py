@@ -34,55 +34,103 @@ class RedundantArmNavEnv(gym.Env):
     """Set-point navigation of a redundant arm that senses obstacles only through range rays.
 
     ## Description
-    A fixed-base 7-joint arm (KUKA iiwa or Franka Panda) must bring its end-effector x_e to a
-    goal x* inside a workspace sphere (paper eq. 6) among obstacles it does not know. Its only
-    knowledge of them is ``n_sensors`` detection points along the arm, each casting
-    ``rays_per_sensor`` rays of range ``sensor_range_max`` (Section II). Link masses, inertias,
-    joint damping and friction and an end-effector payload are drawn anew every episode.
+    A fixed-base 7-joint arm (KUKA iiwa or Franka Panda, ``robot``) must bring its end-effector
+    x_e to a goal x* inside a workspace sphere of radius ``workspace_radius`` (paper eq. 6) among
+    obstacles it does not know. Its only knowledge of them is the readings of ``sensors`` at
+    ``n_sensors`` detection points along the arm (the last is x_e), each casting
+    ``rays_per_sensor`` rays of length ``sensor_range_max`` (Section II). Link masses, inertias,
+    joint damping and friction and an end-effector payload are drawn anew every episode. The
+    paper's controller acts in this action space (velocity mode); docs/environment.md is the long
+    form of this docstring.
 
-    ## Action space
-    ``Box(-1, 1, (n,), float32)``. With ``control_mode="velocity"`` the action is the kinematic
-    command u of eq. (10)-(11) divided by the joint velocity limits; the environment applies
-    Sat (25), the trajectory generator (24) and the inner loop (RISE (28) or PD) at every
-    physics step. With ``control_mode="torque"`` the action is the joint torque as a fraction
-    ``torque_action_scale`` of the torque limits, held over the physics steps of one control step
-    (on top of gravity compensation if ``gravity_compensation``); see ``nav_gym.control.modes``.
+    ## Action Space
+    ``Box(-1, 1, (n,), float32)``, n = 7. With ``control_mode="velocity"`` the environment applies,
+    at every physics step, Sat (25) to the joint velocity limits, the trajectory generator (24) and
+    the inner loop (``inner_loop``: RISE (28) or PD); with ``control_mode="torque"`` it holds the
+    torque over the physics steps of one control step, on top of the arm's gravity torque if
+    ``gravity_compensation``. Actions outside [-1, 1] are clipped.
 
-    ## Observation space
-    ``Dict`` of float32 boxes: ``observation`` = [q (n, rad), dq (n, rad/s), then the reading of
-    each sensor named in ``sensors``, in order, inside that sensor's own space (``nav_gym.sensing.sensor``;
-    the default ``"ranges"``: n_sensors * rays_per_sensor ranges normalised to [0, 1], 1 = nothing
-    within range)]; ``achieved_goal`` = x_e (3, m); ``desired_goal`` = x* (3, m). The slices are in
-    ``observation_layout`` (keys "q", "dq" and the sensors' names), and what a controller may know
-    of each sensor in ``sensor_geometry``. No observation holds an obstacle's position.
+    | Num | Action | Min | Max | Unit |
+    |---|---|---|---|---|
+    | 0 ... n-1 | velocity mode: the kinematic command u_j of (10)-(11) of joint j divided by its velocity limit | -1 | 1 | fraction of the limit (rad/s) |
+    | 0 ... n-1 | torque mode: the torque of joint j as a fraction ``torque_action_scale`` of its torque limit | -1 | 1 | fraction of ``torque_action_scale`` x the limit (N m) |
+
+    ## Observation Space
+    ``Dict`` of float32 boxes; the slices of ``observation`` are in ``observation_layout`` (keys
+    "q", "dq" and the sensors' names), and what a controller may know of each sensor (the ray fans'
+    directions, for ``"ranges"``) in ``sensor_geometry``. No observation holds an obstacle's position.
+    x_w is ``workspace_center``, or the robot's shoulder if it is None.
+
+    | Key | Num | Observation | Min | Max | Unit |
+    |---|---|---|---|---|---|
+    | ``observation`` | 0 ... n-1 | joint angles q | lower joint limit | upper joint limit | rad |
+    | ``observation`` | n ... 2n-1 | joint velocities dq | -2 x velocity limit | 2 x velocity limit | rad/s |
+    | ``observation`` | 2n ... | each sensor's reading in ``sensors`` order; ``"ranges"``: ``n_sensors * rays_per_sensor`` ranges divided by ``sensor_range_max`` (1 = nothing within range) | 0 | 1 | - |
+    | ``achieved_goal`` | 0 ... 2 | end-effector position x_e (world frame) | x_w - (``workspace_radius`` + 0.5) | x_w + (``workspace_radius`` + 0.5) | m |
+    | ``desired_goal`` | 0 ... 2 | goal x* (world frame) | as ``achieved_goal`` | as ``achieved_goal`` | m |
 
     ## Rewards
-    Progress (``reward_type="progress"``, v1): ``progress_weight * (d_prev - d) + success_reward *
-    success - collision_penalty * collision - boundary_penalty * boundary_violation`` with
-    d = |x_e - x*|; :mod:`nav_gym.envs.reward` proves that ending an episode by a collision or a boundary
-    exit never pays more than holding still. Dense (v0): ``-distance_weight * d`` in place of the
-    progress term. Success (``reward_type="success"``): ``-(not success)`` with the same penalties. The terms are in
-    ``info["reward_terms"]`` and sum to the reward; ``compute_reward`` recomputes it from goals
-    and infos (batched; x_e before the step is ``info["previous_achieved_goal"]``).
+    With d = |x_e - x*| after the step and d_prev before it, success = d <= ``goal_tolerance``,
+    collision = contact with an obstacle and boundary = a detection point outside the workspace
+    sphere:
 
-    ## Starting state
-    Drawn by the scenario (``nav_gym.sim.scenes``); the arm then settles for ``settle_time`` under the
-    inner loop holding q(0), so RISE's integrals carry gravity before the episode's clock starts.
-    With ``gravity_warm_start`` RISE's integrals start at the gravity torque of q(0) (the state a
-    controller that has been holding q(0) is in), so a short settle suffices; without it they
-    start at zero and the arm sags until they have grown.
+    - ``reward_type="progress"``: reward = ``progress_weight`` * (d_prev - d) + ``success_reward`` *
+      success - ``collision_penalty`` * collision - ``boundary_penalty`` * boundary;
+    - ``reward_type="dense"``: reward = -``distance_weight`` * d + ``success_reward`` * success -
+      ``collision_penalty`` * collision - ``boundary_penalty`` * boundary;
+    - ``reward_type="success"``: reward = -(not success) - ``collision_penalty`` * collision -
+      ``boundary_penalty`` * boundary.
 
-    ## Episode end
-    Terminated on success (|x_e - x*| <= ``goal_tolerance``), if ``terminate_on_collision`` on
-    contact with an obstacle, and if ``terminate_on_boundary`` when a detection point leaves the
-    workspace sphere. Truncated by the time limit (``max_episode_steps`` of
-    ``gym.make``) and when the simulation blows up (``info["sim_unstable"]``: a non-finite state,
-    or a joint faster than ``unstable_velocity_factor`` times its rated speed, which no drive
-    reaches). ``info["too_fast"]`` flags a joint above its rated speed (the velocity limits),
-    without ending the episode.
+    The terms are in ``info["reward_terms"]`` and sum to the reward; ``compute_reward`` recomputes
+    it from goals and infos (batched; x_e before the step is ``info["previous_achieved_goal"]``).
+    With the progress reward, ``EnvConfig`` refuses penalties under which ending an episode by a
+    collision or a boundary exit could pay more than holding still: ``collision_penalty`` must
+    exceed ``progress_weight`` * 2 * ``workspace_radius`` if ``terminate_on_collision``, and
+    ``boundary_penalty`` that plus ``success_reward`` if ``terminate_on_boundary``
+    (:mod:`nav_gym.envs.reward` has the argument).
+
+    ## Starting State
+    The scenario (``scenario``) draws the obstacles, the goal and q(0), with the arm clear of every
+    obstacle by at least the scenario's start clearance and a collision-free inverse-kinematics
+    solution at the goal; ``reset(options=...)`` may give ``goal`` (with ``q_start`` and
+    ``obstacles``) instead. The dynamics are drawn from ``mass_scale_range``,
+    ``inertia_scale_range``, ``joint_damping_range``, ``joint_friction_range`` and
+    ``payload_mass_range`` if ``randomize_dynamics``. The arm then settles for ``settle_time``
+    under the inner loop holding q(0); with ``gravity_warm_start`` RISE's integrals start at the
+    gravity torque of q(0). The reset's ``info`` holds ``dynamics``, ``obstacles`` (privileged: for
+    evaluation, not for a policy), ``goal`` and ``settle_error``.
+
+    ## Episode End
+    Termination: success (|x_e - x*| <= ``goal_tolerance``); contact with an obstacle if
+    ``terminate_on_collision``; a detection point leaving the workspace sphere if
+    ``terminate_on_boundary``.
+    Truncation: the time limit (``max_episode_steps`` of ``gym.make``, ``DEFAULT_MAX_EPISODE_STEPS``
+    control steps of 1 / ``control_frequency`` s when registered), and a blow-up of the simulation
+    (``info["sim_unstable"]``: a non-finite state, or a joint faster than
+    ``unstable_velocity_factor`` times its rated speed, which no drive reaches).
+    ``info["too_fast"]`` flags a joint above its rated speed without ending the episode.
 
     ## Arguments
-    Every field of :class:`nav_gym.envs.config.EnvConfig`, plus ``render_mode`` ("rgb_array" or "human").
+    ``gym.make(id, render_mode=None, **kwargs)``: ``render_mode`` is None, "rgb_array" or "human"
+    (the PyBullet GUI; needs a display); every other keyword is a field of ``EnvConfig``, whose
+    defaults are those of the newest id and whose validation names the field and the allowed
+    range. The fields, grouped (docs/environment.md has each default and meaning):
+
+    | Group | Arguments |
+    |---|---|
+    | task | ``robot``, ``scenario``, ``workspace_radius``, ``workspace_center``, ``goal_tolerance`` |
+    | control | ``control_mode``, ``inner_loop``, ``control_frequency``, ``physics_frequency``, ``trajectory_eps``, ``trajectory_bandwidth``, ``rise_gains``, ``pd_gains``, ``torque_action_scale``, ``gravity_compensation``, ``settle_time``, ``gravity_warm_start`` |
+    | sensing | ``sensors``, ``sensor_layout``, ``n_sensors``, ``rays_per_sensor``, ``sensor_range_min``, ``sensor_range_max``, ``sensor_noise_std``, ``sensor_dropout`` |
+    | dynamics | ``armature``, ``joint_friction_model``, ``randomize_dynamics``, ``mass_scale_range``, ``inertia_scale_range``, ``joint_damping_range``, ``joint_friction_range``, ``payload_mass_range`` |
+    | reward and episode end | ``reward_type``, ``progress_weight``, ``distance_weight``, ``success_reward``, ``collision_penalty``, ``boundary_penalty``, ``terminate_on_collision``, ``terminate_on_boundary`` |
+    | diagnostics | ``clearance_metric``, ``unstable_velocity_factor`` |
+
+    ## Version History
+    * v1: the progress reward with its penalties, termination on leaving the workspace sphere,
+      500 Hz physics with an armature on every joint, smooth joint friction, a warm-started and
+      shorter settle, and torque-mode actions scaled on top of gravity compensation (the v0 values
+      of every changed default: ``V0_SETTINGS``).
+    * v0: the first release; registered with its own defaults, its rollouts unchanged.
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 25}
