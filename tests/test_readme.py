@@ -133,6 +133,28 @@ def test_the_study_answer_quotes_the_study_summary():
     assert summary["command"] in answer
 
 
+ENV_DOC_SECTIONS = ("Description", "Action Space", "Observation Space", "Rewards", "Starting State", "Episode End",
+                    "Arguments", "Version History")
+
+
+def test_the_env_docstring_is_the_manual():
+    """Gymnasium's sections in order, every setting named, no default restated, every registered id's history."""
+    from nav_gym.envs.env import RedundantArmNavEnv
+    from nav_gym.versions import ENV_IDS
+
+    doc = RedundantArmNavEnv.__doc__
+    positions = [doc.index(f"## {section}\n") for section in ENV_DOC_SECTIONS]
+    assert positions == sorted(positions)
+    missing = [f.name for f in dataclasses.fields(EnvConfig) if f"``{f.name}``" not in doc]
+    assert not missing, f"settings the env docstring does not name: {missing}"
+    arguments = doc[doc.index("## Arguments\n"):doc.index("## Version History\n")]
+    assert not re.search(r"\d", arguments), "the Arguments section names defaults, it does not restate them"
+    history = doc[doc.index("## Version History\n"):]
+    versions = {env_id.rsplit("-", 1)[-1] for env_id in ENV_IDS}
+    assert versions == set(re.findall(r"^\s*\* (v\d+):", history, flags=re.M))
+    assert "docs/environment.md" in doc
+
+
 @pytest.mark.parametrize("path", [README_PATH, *DOCS], ids=lambda p: p.relative_to(ROOT).as_posix())
 def test_every_relative_link_resolves_inside_the_repo(path: Path):
     broken = []
