@@ -121,7 +121,8 @@ def load_trained_policy(path: str | os.PathLike, device: str = "cpu", torch_thre
     Reads ``config.json`` (algorithm, residual, residual_scale, env_kwargs, normalize), loads
     the SB3 model and, if the run normalised observations, the matching VecNormalize statistics;
     builds the ReferencePolicy from an env of the saved kwargs (closed again at once). Missing
-    files raise FileNotFoundError with a one-line message saying what is expected.
+    files raise FileNotFoundError with a one-line message saying what is expected; a model file that
+    does not load (damaged, not SB3's) raises ValueError with a one-line reason.
     """
     from agents.rl.hyperparameters import ALGORITHMS, HYPERPARAMETERS  # SB3 and torch load with a model
 
@@ -164,7 +165,12 @@ def load_trained_policy(path: str | os.PathLike, device: str = "cpu", torch_thre
     if HYPERPARAMETERS[algorithm].off_policy:
         # Prediction needs no replay buffer: do not allocate the training one (nor need an env for HER).
         custom_objects = {"buffer_size": 1, "replay_buffer_class": None, "replay_buffer_kwargs": {}}
-    model = algorithm_class.load(files.model, device=device, custom_objects=custom_objects)
+    try:
+        model = algorithm_class.load(files.model, device=device, custom_objects=custom_objects)
+    except Exception as error:  # noqa: BLE001  (a damaged file: torch's unpickler, zipfile, SB3 each raise their own)
+        first = " ".join(str(error).split()).split(". ")[0][:200]  # torch's explanations run on for lines
+        raise ValueError(f"{files.model} is damaged or not a saved {algorithm} model ({type(error).__name__}: "
+                         f"{first})") from None
     if flattener is not None:
         if model.observation_space.shape != flattener.space.shape:
             raise ValueError(f"{files.model} expects a flat observation of shape {model.observation_space.shape}, but "
