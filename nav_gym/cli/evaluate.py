@@ -24,11 +24,15 @@ import tyro
 from rich.console import Console
 
 from nav_gym import evaluation
-from nav_gym.cli.settings import EnvSettings, env_settings
+from nav_gym.cli.settings import CommandError, EnvSettings, env_settings
+from nav_gym.evaluation.output import OutputError, check_writable_folder
 from nav_gym.evaluation.runner import DEFAULT_EPISODES, DEFAULT_SEED
 from nav_gym.reporting.summary import print_table
 
 __all__ = ["Evaluate"]
+
+_SCENARIO_HELP = ("One or more scenarios (nav_gym.envs.config.SCENARIOS), or all (default: a saved model's own "
+                  f"scenario, else {' '.join(evaluation.DEFAULT_SUITE)}).")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,9 +45,8 @@ class Evaluate:
     policy: str = "reference"
     """A built-in policy (nav_gym.evaluation.policies.POLICY_ENTRY_POINTS: reference, its ablations) or the path of a saved
     model."""
-    scenario: Annotated[tuple[str, ...] | None, tyro.conf.arg(metavar="SCENARIO [SCENARIO ...]")] = None
-    """One or more scenarios (nav_gym.envs.config.SCENARIOS), or all (default: a saved model's own scenario, else
-    sparse cluttered shelf)."""
+    scenario: Annotated[tuple[str, ...] | None, tyro.conf.arg(metavar="SCENARIO [SCENARIO ...]",
+                                                              help=_SCENARIO_HELP)] = None
     episodes: int = DEFAULT_EPISODES
     """Episodes per scenario."""
     seed: int = DEFAULT_SEED
@@ -52,7 +55,7 @@ class Evaluate:
     """Robot (nav_gym.robots.ROBOTS; default: a saved model's robot, else kuka_iiwa)."""
     workers: Annotated[int | None, tyro.conf.arg(metavar="INT")] = None
     """Processes running episodes in parallel; results are identical for any number (default: every core)."""
-    out: Annotated[Path | None, tyro.conf.arg(metavar="DIR")] = None
+    out: Annotated[str | None, tyro.conf.arg(metavar="DIR")] = None
     """Output directory (default: runs/eval-<policy>-<scenarios>, unique per policy); a folder holding this same
     evaluation is resumed."""
     overwrite: bool = False
@@ -72,7 +75,11 @@ class Evaluate:
         if self.scenario is not None:
             evaluation.resolve_scenarios(self.scenario)
         spec = evaluation.resolve_policy(self.policy)  # fail before anything is created
-        out = self.out
+        try:  # the default folders lie in runs/
+            check_writable_folder("runs" if self.out is None else self.out, "--out")
+        except OutputError as error:
+            raise CommandError(str(error)) from None
+        out = None if self.out is None else Path(self.out)
         if out is None:
             default = evaluation.DEFAULT_SUITE
             if spec.kind == "saved" and self.scenario is None:  # named after the scenario it was trained on

@@ -38,7 +38,7 @@ import gymnasium as gym
 
 import nav_gym
 from nav_gym import reporting
-from nav_gym.evaluation.output import EvaluationOutput, OutputError
+from nav_gym.evaluation.output import EvaluationOutput, OutputError, check_writable_folder
 from nav_gym.evaluation.progress import Progress
 from nav_gym.evaluation.runner import (DEFAULT_EPISODES, DEFAULT_SEED, DEFAULT_SUITE, RECORD_KEYS, Interrupted, Policy,
                                        PolicySpec, SetupError, _check_count, _init_worker, _run_in_worker, _Runner,
@@ -178,6 +178,11 @@ def evaluate(
     episodes = _check_count("episodes", episodes, 1)
     seed = _check_count("seed", seed, 0)
     workers = default_workers() if workers is None else _check_count("workers", workers, 1)
+    if out_dir is not None:  # before anything is built
+        try:
+            check_writable_folder(out_dir, "--out")
+        except OutputError as error:
+            raise SetupError(str(error)) from None
     first = None if scenario is None else resolve_scenarios(scenario)[0]
     runner = open_runner(spec, first, robot, env_kwargs)
     try:

@@ -9,7 +9,8 @@ Layout of ``--out``::
     summary.csv, summary.json    the summary rows of the episodes so far (a partial run has them too)
     plots/, videos/  written once every episode is done
 
-:meth:`EvaluationOutput.open` checks the folder up front (not a file, writable) and decides
+:meth:`EvaluationOutput.open` checks the folder up front (:func:`check_writable_folder`: not a file, writable;
+training checks its run directory with it too) and decides
 what its content means: nothing (a new evaluation), an evaluation with the same settings
 (resume: its finished episodes are kept and skipped), or anything else of ours (refused
 unless ``overwrite``, which removes only the files listed above). Every file but the
@@ -29,7 +30,7 @@ from typing import Any
 from nav_gym.evaluation.episode import RECORD_KEYS
 from nav_gym.reporting.result_files import jsonable, write_csv, write_json
 
-__all__ = ["OutputError", "EvaluationOutput", "OUTPUT_FILES", "read_records"]
+__all__ = ["OutputError", "EvaluationOutput", "OUTPUT_FILES", "read_records", "check_writable_folder"]
 
 OUTPUT_FILES = ("config.json", "episodes.csv", "summary.csv", "summary.json", "plots", "videos")
 """What an evaluation writes into its folder (and all that ``overwrite`` removes)."""
@@ -43,6 +44,43 @@ _FLOAT_KEYS = ("path_length", "min_clearance", "control_effort", "return", "fina
 
 class OutputError(ValueError):
     """An output folder that cannot be used; the message is one line."""
+
+
+def check_writable_folder(folder: str | Path, option: str = "--out", keep: bool = False) -> Path:
+    """Returns ``Path(folder)`` once it is known to be a folder this process can write to (made, if missing, with
+    ``keep``).
+
+    The check every command makes of its output folder before any set-up: an empty path, a file,
+    or a folder that cannot be made or written (a read-only mount, ``/proc``, no permission) raises
+    OutputError, one line naming ``option``. Folders made only for the check are removed again
+    unless ``keep``, so a refused (or not yet started) command leaves nothing behind.
+    """
+    text = str(folder)
+    if not text.strip():
+        raise OutputError(f"{option} must name a folder, got an empty path {text!r}")
+    path = Path(folder)
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"{option} {text!r} is a file, not a folder: choose a folder")
+    missing = []
+    ancestor = path.absolute()
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        missing.append(ancestor)
+        ancestor = ancestor.parent
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / f".write-test-{os.getpid()}"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as error:
+        raise OutputError(f"cannot write to {option} {text!r} ({error.strerror or error}): choose a folder this "
+                          "user can write to") from None
+    finally:
+        for made in [] if keep else missing:  # the deepest first
+            try:
+                made.rmdir()
+            except OSError:
+                break
+    return path
 
 
 def _cell(value: Any) -> str:
@@ -115,17 +153,8 @@ class EvaluationOutput:
         Raises OutputError (one line) if ``folder`` is a file or not writable, or holds an earlier
         evaluation with other settings and ``overwrite`` is False.
         """
-        folder = Path(folder)
+        folder = check_writable_folder(folder, "--out", keep=True)
         settings = jsonable(dict(settings))
-        if folder.exists() and not folder.is_dir():
-            raise OutputError(f"--out {str(folder)!r} is a file, not a folder")
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-            probe = folder / f".write-test-{os.getpid()}"
-            probe.write_text("")
-            probe.unlink()
-        except OSError as error:
-            raise OutputError(f"cannot write to --out {str(folder)!r}: {error.strerror or error}") from None
         ours = [name for name in OUTPUT_FILES if (folder / name).exists()]
         done: list[dict[str, Any]] = []
         if ours and overwrite:
