@@ -37,7 +37,7 @@ __getattr__ = _moved.moved_names(__name__)  # names that moved: an error naming 
 @dataclasses.dataclass(frozen=True)
 class Compare:
     """Run the comparison study: train the learned methods, evaluate every method, report (stop it at any
-    moment; the same command resumes it)."""
+    moment; the same command resumes it). Needs Ray core: pip install ".[study]" (--dry-run does not)."""
 
     study: Annotated[StudyConfig, tyro.conf.OmitArgPrefixes] = StudyConfig()
     """The study."""
@@ -67,6 +67,10 @@ class Compare:
         try:
             if self.cpus is not None and self.cpus < 1:
                 raise ValueError(f"--cpus must be an integer >= 1, got {self.cpus}")
+            if not self.dry_run:
+                from agents.study.scheduling import require_ray
+
+                require_ray()
             failed = run_study(self.study, self.out, command=["nav-gym", "compare", *self.argv()],
                                address=self.address, num_cpus=self.cpus, dry_run=self.dry_run,
                                replace_unreproduced=self.replace_unreproduced)

@@ -16,7 +16,19 @@ import traceback
 from collections.abc import Callable, Sequence
 from typing import Any
 
-__all__ = ["connect", "schedule", "cluster_cpus", "Failure"]
+__all__ = ["connect", "schedule", "cluster_cpus", "Failure", "require_ray", "STUDY_INSTALL"]
+
+STUDY_INSTALL = 'pip install ".[study]"'
+"""The command that installs Ray core, the study's optional dependency (pyproject.toml's ``study`` extra)."""
+
+
+def require_ray() -> None:
+    """Raises ValueError, one line naming the extra that installs it, unless Ray can be imported."""
+    try:
+        import ray  # noqa: F401
+    except ImportError as error:
+        raise ValueError(f"Ray cannot be imported ({error}) and the study runs its tasks on it: install it with "
+                         f"{STUDY_INSTALL} (Ray core), or pass --dry-run for the plan alone") from None
 
 
 def connect(address: str | None = None, num_cpus: int | None = None) -> bool:
