@@ -24,12 +24,15 @@ and the same call again resumes it. Inputs are resolved and checked by :mod:`nav
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import multiprocessing
 import os
 import re
+import signal
 import sys
-from collections.abc import Callable, Mapping, Sequence
+import threading
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
@@ -88,14 +91,37 @@ def _play(runner: _Runner, spec: PolicySpec, tasks: list[tuple[str, int, int]], 
         for task in tasks:
             keep(runner.run(*task)[0])
         return
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=_mp_context(),
-                               initializer=_init_worker, initargs=(spec, runner.env_kwargs, runner.env_id))
-    futures = [pool.submit(_run_in_worker, *task) for task in tasks]
+    # The workers are spawned with SIGINT ignored, a disposition a process keeps across exec (Python then keeps
+    # ignoring it): a Ctrl-C while they start and import reaches this process alone, which stops them, instead
+    # of a KeyboardInterrupt traceback from each worker. Only a Ctrl-C within the spawning itself (tens of ms)
+    # goes unheard.
+    with _workers_spawned_ignoring_sigint():
+        pool = ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=_mp_context(),
+                                   initializer=_init_worker, initargs=(spec, runner.env_kwargs, runner.env_id))
+        try:
+            futures = [pool.submit(_run_in_worker, *task) for task in tasks]  # spawns the workers
+        except BaseException:
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
     try:
         for future in as_completed(futures):
             keep(future.result())
     finally:  # on Ctrl-C: drop what has not started, let the running episodes end (the workers ignore SIGINT)
         pool.shutdown(wait=True, cancel_futures=True)
+
+
+@contextlib.contextmanager
+def _workers_spawned_ignoring_sigint() -> Iterator[None]:
+    """Inside the block SIGINT is ignored (what a spawned process inherits); on exit its handler comes back.
+    Does nothing outside the main thread (which alone may set handlers)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_DFL if handler is None else handler)
 
 
 def _illustrate(runner: _Runner, output: EvaluationOutput, records: list[dict[str, Any]], scenarios: Sequence[str],
