@@ -30,7 +30,7 @@ from agents.rl import run_files as layout
 from agents.training.checkpoints import warm_up_without_buffer
 from agents.training.sb3 import algorithm_class, folderless_logger
 
-__all__ = ["ResumeError", "adopt_saved", "resume_source", "load_newest", "restore_buffer", "versions", "run_config"]
+__all__ = ["ResumeError", "NEVER_ADOPTED", "adopt_saved", "resume_source", "load_newest", "restore_buffer", "versions", "run_config"]
 
 
 class ResumeError(ValueError):
@@ -62,10 +62,16 @@ def _jsonable(value: Any) -> Any:
     return json.loads(json.dumps(value))
 
 
+NEVER_ADOPTED = ("resume", "out_dir", "total_timesteps")
+"""Settings a resume never takes from the saved run as they are (``out_dir`` is the resumed run's own folder,
+``total_timesteps`` its target unless another is given)."""
+
+
 def adopt_saved(args: Any, saved: dict[str, Any], defaults: Any, run_fields: tuple[str, ...]) -> Any:
-    """Returns the dataclass ``args`` with each of ``run_fields`` left at its default (``defaults``) taken
-    from the saved run's ``saved`` arguments, and the run's own ``total_timesteps`` unless another is
-    given; a run field given with another value than the saved one is a ResumeError."""
+    """Returns the dataclass ``args`` with every setting left at its default (``defaults``) taken from the saved
+    run's ``saved`` arguments: the ``run_fields`` (given with another value than the saved one they are a
+    ResumeError), the others (evaluation, checkpoints, seed, logging: given, they apply to the resumed part),
+    and the run's own ``total_timesteps`` unless another is given."""
     changes: dict[str, Any] = {}
     for name in run_fields:
         if name not in saved:
@@ -78,6 +84,12 @@ def adopt_saved(args: Any, saved: dict[str, Any], defaults: Any, run_fields: tup
         else:
             raise ResumeError(f"--resume: --{name.replace('_', '-')} is {current!r} but the saved run has "
                               f"{saved_value!r}; resume with the run's settings")
+    for field in dataclasses.fields(args):
+        name = field.name
+        if name in run_fields or name in NEVER_ADOPTED or name not in saved:
+            continue
+        if _jsonable(getattr(args, name)) == _jsonable(getattr(defaults, name)) != saved[name]:
+            changes[name] = tuple(saved[name]) if isinstance(saved[name], list) else saved[name]
     if "total_timesteps" in saved and args.total_timesteps == defaults.total_timesteps:
         changes["total_timesteps"] = saved["total_timesteps"]  # continue to the run's own target
     return dataclasses.replace(args, **changes)

@@ -41,7 +41,8 @@ from agents.rl.hyperparameters import HYPERPARAMETERS, pure_rl_hyperparameters
 from agents.rl.loading import make_env_id
 from agents.training.checkpoints import AtomicCheckpointCallback, atomic_write_json, remove_temporaries, save_checkpoint
 from agents.training.resume import ResumeError, adopt_saved, load_newest, restore_buffer, resume_source, run_config
-from agents.training.sb3 import make_callbacks, make_model, make_training_venv, make_vec_normalize
+from agents.training.sb3 import (StopAtTotalTimesteps, make_callbacks, make_model, make_training_venv,
+                                 make_vec_normalize)
 from agents.training.settings import (OFF_POLICY_ONLY, PPO_ONLY, RUN_FIELDS, TrainSettings, canonical_env,
                                       upgrade_saved_args)
 from agents.training.signals import StopSignals, StopTrainingOnSignal, exit_code
@@ -244,7 +245,7 @@ def _train(args: TrainSettings, env_kwargs: dict[str, Any], hp: Any, saved_confi
             callbacks.append(AtomicCheckpointCallback(
                 out_dir, max(args.checkpoint_freq // args.n_envs, 1), shield=signals, verbose=args.verbose,
                 save_replay_buffer=args.save_replay_buffer and args.checkpoint_replay_buffer))
-        callbacks.append(StopTrainingOnSignal(signals))
+        callbacks += [StopTrainingOnSignal(signals), StopAtTotalTimesteps(args.total_timesteps)]
         try:
             with signals.training():
                 model.learn(total_timesteps=remaining, callback=CallbackList(callbacks),

@@ -36,7 +36,7 @@ from agents.training.signals import ignore_stop_signals
 __all__ = [
     "ALGORITHMS", "HYPERPARAMETERS", "SACHyperparameters", "TD3Hyperparameters", "PPOHyperparameters",
     "PURE_RL_DEFAULTS", "pure_rl_hyperparameters", "algorithm_class", "make_model", "zero_init_residual",
-    "actor_output_layers", "EpisodeMetricsCallback", "make_callbacks", "learner_env", "make_training_venv",
+    "actor_output_layers", "EpisodeMetricsCallback", "StopAtTotalTimesteps", "make_callbacks", "learner_env", "make_training_venv",
     "make_vec_normalize",
 ]
 
@@ -181,6 +181,18 @@ class EpisodeMetricsCallback(BaseCallback):
                 if key in info:
                     self.logger.record_mean(name, float(info[key]))
         return True
+
+
+class StopAtTotalTimesteps(BaseCallback):
+    """Ends ``learn()`` at the env step that reaches ``total_timesteps`` (SB3's off-policy loop collects whole
+    ``train_freq`` chunks and would overshoot a target that is not a multiple of one, e.g. after a resume)."""
+
+    def __init__(self, total_timesteps: int) -> None:
+        super().__init__(0)
+        self.total_timesteps = int(total_timesteps)
+
+    def _on_step(self) -> bool:
+        return self.model.num_timesteps < self.total_timesteps
 
 
 def make_callbacks(out_dir: str, eval_env: VecEnv | None, *, eval_freq: int, eval_seeds: Sequence[int],

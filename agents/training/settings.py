@@ -110,7 +110,8 @@ class TrainSettings:
     checkpoint_replay_buffer: bool = False
     """SAC/TD3: also save the replay buffer with every periodic checkpoint (large: buffer_size x ~2.3 kB)."""
     resume: str | None = None
-    """Continue a run: its directory or a model .zip in it (settings left at their defaults are taken from it)."""
+    """Continue a run: its directory or a model .zip in it. Every option left at its default is the run's own (its
+    settings, --eval-freq, --checkpoint-freq, --seed, ...; --total-timesteps: its target); one given applies from here."""
     progress_bar: bool = True
     """Show SB3's progress bar."""
     tensorboard: bool = True
