@@ -6,7 +6,9 @@ environments at once (started together behind a barrier):
 * the steps/s of ``env.step`` alone (resets and the policy excluded), by wall clock and by process
   CPU time, and the ratio to one process (the scaling), with the load average measured under (the
   machine may be shared: figures taken above a load of one per core are inflated);
-* the mean reset time (wall and CPU) and, under a policy, the mean time of its ``predict``;
+* the mean reset time (wall and CPU) over the resets of the episodes that end during the timed steps, and
+  more after them up to ``MIN_RESETS`` per process (timed apart from the steps), and, under a policy, the
+  mean time of its ``predict``;
 * where a step's time goes, from a cProfile of one process summed by module: physics (PyBullet's
   calls, ``nav_gym.sim.simulation`` and its client wrapper), actuation (``nav_gym.control.actuation``, ``nav_gym.control.modes``), sensing (kinematics and
   the ray fan), the policy (``baselines``, ``agents``, SB3, torch) and the rest (observation,
@@ -31,7 +33,7 @@ import tyro
 from nav_gym import evaluation
 from nav_gym.cli.settings import CommandError, EnvSettings, env_settings
 
-__all__ = ["Bench", "measure", "random_policy"]
+__all__ = ["Bench", "measure", "random_policy", "MIN_RESETS"]
 
 _MODULE_PARTS = (
     ("physics", ("sim/bullet_client.py", "sim/simulation.py")),
@@ -43,6 +45,10 @@ PyBullet's own calls; policy: the packages below)."""
 _POLICY_PACKAGES = ("baselines", "agents", "stable_baselines3", "torch")
 _PARTS = ("physics", "actuation", "sensing", "policy", "rest")
 _WARM_UP_STEPS = 20  # numba's first calls compile; they are not what a step costs
+MIN_RESETS = 5
+"""Resets timed per process at least: those of the episodes that end during the timed steps, then more."""
+_STEPS_HELP = (f"Control steps timed per process; resets are timed apart: those of the episodes that end, then "
+               f"more up to {MIN_RESETS} per process.")
 
 
 class _RandomActions:
@@ -72,8 +78,7 @@ class Bench:
     """Scenario (nav_gym.envs.config.SCENARIOS)."""
     robot: Annotated[str | None, tyro.conf.arg(metavar="ROBOT")] = None
     """Robot (nav_gym.robots.ROBOTS; default: a saved model's robot, else kuka_iiwa)."""
-    steps: int = 2000
-    """Control steps timed per process."""
+    steps: Annotated[int, tyro.conf.arg(help=_STEPS_HELP)] = 2000
     processes: tuple[int, ...] = (1, 2)
     """Numbers of processes stepping at once, each measured in turn."""
     split: bool = True
@@ -159,6 +164,12 @@ def measure(bench: Bench, seed: int, start: Any = None, profile: Any = None) -> 
                 out["resets"] += 1
         if profile is not None:
             profile.disable()
+        for _ in range(MIN_RESETS - out["resets"]):  # short runs end few episodes: time resets of their own
+            t0, c0 = time.perf_counter(), time.process_time()
+            env.reset()
+            out["reset_wall"] += time.perf_counter() - t0
+            out["reset_cpu"] += time.process_time() - c0
+            out["resets"] += 1
     finally:
         runner.close()
     return out
