@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from typing import Any
 
 import gymnasium as gym
@@ -213,6 +214,8 @@ class RedundantArmNavEnv(gym.Env):
         self._rotations = np.zeros((cfg.n_sensors, 3, 3))  # and their frames' world rotations
         self._renderer = SceneRenderer(self.sim.client, self.workspace_center) if render_mode else None
         self._closed = False
+        self._episode_over = False  # set by a step that terminates or truncates: the next step needs reset()
+        self._warned_out_of_bounds = False
 
     # ----------------------------------------------------------------- episode start
     def _draw_dynamics(self) -> DynamicsParameters:
@@ -283,18 +286,27 @@ class RedundantArmNavEnv(gym.Env):
         }
         obs = self._observation()
         self._previous_achieved_goal = obs["achieved_goal"]
+        self._episode_over = False
         return obs, info
 
     # ----------------------------------------------------------------- stepping
     def step(self, action):
-        """Returns (observation, reward, terminated, truncated, info) after one control period."""
+        """Returns (observation, reward, terminated, truncated, info) after one control period.
+
+        An action outside the action space is clipped into it, with a warning the first time; a non-finite
+        action is a ValueError. A step after one that terminated or truncated the episode is a RuntimeError
+        that asks for ``reset()`` (it would pay that ending's reward again). The time limit is the
+        ``TimeLimit`` wrapper's, which keeps reporting truncated=True."""
         action = np.asarray(action, dtype=np.float64)
         if action.shape != self._action_shape:
             raise ValueError(f"action must have shape {self._action_shape}, got {action.shape}")
-        if not np.isfinite(action).all():
-            raise ValueError(f"action must be finite (no NaN or inf), got {action}")
+        if not (np.abs(action) <= 1.0).all():  # NaN fails it too: one check on the hot path
+            self._out_of_bounds(action)
         if self.scene is None:
             raise RuntimeError(self._closed_message("step") if self._closed else "call reset() before step()")
+        if self._episode_over:
+            raise RuntimeError("step() after the episode ended (the last step returned terminated=True or "
+                               "truncated=True): call reset() to start a new episode")
         cfg = self.config
         stats = self.actuation.run(self.sim, clip(action, -1.0, 1.0))
         q, dq = self.sim.joint_state()
@@ -314,9 +326,21 @@ class RedundantArmNavEnv(gym.Env):
         reward = self._step_reward(obs, info)
         terminated = bool(info["is_success"] or (info["collision"] and cfg.terminate_on_collision)
                           or (info["boundary_violation"] and cfg.terminate_on_boundary))
+        self._episode_over = terminated or unstable
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated, unstable, info
+
+    def _out_of_bounds(self, action: np.ndarray) -> None:
+        """Raises ValueError for a non-finite action; warns, the first time only, that one outside the space is
+        clipped into it (Gymnasium's checkers warn of such actions)."""
+        if not np.isfinite(action).all():
+            raise ValueError(f"action must be finite (no NaN or inf), got {action}")
+        if not self._warned_out_of_bounds:
+            self._warned_out_of_bounds = True
+            warnings.warn(f"action {np.array2string(action, precision=3)} lies outside the action space "
+                          f"{self.action_space}: it is clipped to [-1, 1] (this warning is given once per "
+                          "environment)", UserWarning, stacklevel=3)
 
     # ----------------------------------------------------------------- sensing, metrics, reward
     def _sense(self) -> None:
