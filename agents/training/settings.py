@@ -58,7 +58,8 @@ class TrainSettings:
     max_episode_steps: int = DEFAULT_MAX_EPISODE_STEPS
     """Time limit of an episode in control steps (the env id's default; at 25 Hz, 25 steps = 1 s)."""
     env: EnvSettings = ()
-    """A further environment setting KEY=VALUE (an EnvConfig field), repeatable, e.g. --env n_sensors=6."""
+    """A further environment setting KEY=VALUE (an EnvConfig field), repeatable, e.g. --env n_sensors=6; a pair as
+    "mass_scale_range=(0.8,1.1)" or [0.8,1.1]."""
     total_timesteps: int = 200_000
     """Total env steps of the run; with --resume, the total including the steps already done."""
     n_envs: int = 1

@@ -84,7 +84,8 @@ class Bench:
     split: bool = True
     """Profile one process and print where a step's time goes."""
     env: EnvSettings = ()
-    """An environment setting KEY=VALUE (an EnvConfig field or max_episode_steps), repeatable."""
+    """An environment setting KEY=VALUE (an EnvConfig field, or max_episode_steps >= 1), repeatable; a pair as
+    "mass_scale_range=(0.8,1.1)" or [0.8,1.1]."""
 
     def run(self, process: bool = False) -> int:
         """Runs the benchmark; prints its figures. Raises CommandError for a bad argument."""

@@ -61,7 +61,8 @@ class Evaluate:
     overwrite: bool = False
     """Replace an earlier evaluation with other settings in --out."""
     env: EnvSettings = ()
-    """An environment setting KEY=VALUE (an EnvConfig field or max_episode_steps), repeatable."""
+    """An environment setting KEY=VALUE (an EnvConfig field, or max_episode_steps >= 1), repeatable; a pair as
+    "mass_scale_range=(0.8,1.1)" or [0.8,1.1]."""
     video: bool = True
     """Render the video of episode 0 of each scenario."""
     plots: bool = True

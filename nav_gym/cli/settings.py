@@ -17,6 +17,7 @@ from typing import Annotated, Any
 import tyro
 
 from nav_gym.envs.config import parse_setting
+from nav_gym.envs.env import DEFAULT_MAX_EPISODE_STEPS
 
 __all__ = ["EnvSettings", "CommandError", "parse_env_setting", "env_settings", "options_of"]
 
@@ -30,18 +31,25 @@ class CommandError(ValueError):
 
 def parse_env_setting(text: str) -> tuple[str, Any]:
     """Returns (key, value) of a ``KEY=VALUE`` setting, typed by :func:`nav_gym.envs.config.parse_setting`
-    (JSON if it parses, lists as tuples; a bool setting from true/false/1/0/yes/no/on/off).
+    (JSON if it parses, else a Python literal, lists as tuples: a pair is ``(0.4,1.2)`` or ``[0.4,1.2]``; a bool
+    setting from true/false/1/0/yes/no/on/off).
 
-    Raises CommandError naming ``--env`` for text that is not KEY=VALUE or a bool that means nothing.
+    Raises CommandError naming ``--env`` for text that is not KEY=VALUE, a bool that means nothing, or a
+    ``max_episode_steps`` that is not a time limit (an integer >= 1).
     """
     key, sep, raw = str(text).partition("=")
     key = key.strip()
     if not sep or not key.isidentifier():
         raise CommandError(f"--env expects KEY=VALUE (e.g. sensor_noise_std=0.01), got {text!r}")
     try:
-        return key, parse_setting(key, raw)
+        value = parse_setting(key, raw)
     except ValueError as error:
         raise CommandError(f"--env {text}: {error}") from None
+    if key == "max_episode_steps" and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+        # gym.make reads None or a count <= 0 as no time limit: an episode that stalls would never end
+        raise CommandError(f"--env max_episode_steps must be an integer >= 1 (control steps; the env id's default "
+                           f"is {DEFAULT_MAX_EPISODE_STEPS}), got {raw!r}")
+    return key, value
 
 
 def env_settings(texts: Iterable[str]) -> dict[str, Any]:

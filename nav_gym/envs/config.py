@@ -310,11 +310,13 @@ class EnvConfig:
 
 
 def parse_setting(key: str, text: str) -> object:
-    """Returns the typed value of a command-line setting ``key=text``: JSON if it parses (lists become
-    tuples), else the text; a bool field (BOOL_FIELDS) takes true/false/1/0/yes/no/on/off in any case.
+    """Returns the typed value of a command-line setting ``key=text``: JSON if it parses, else a Python literal
+    (``(0.4, 1.2)``, ``None``), else the text; lists become tuples, so a pair is ``[0.4,1.2]`` or ``(0.4,1.2)``.
+    A bool field (BOOL_FIELDS) takes true/false/1/0/yes/no/on/off in any case.
 
     Raises ValueError naming ``key`` for a bool field given anything else.
     """
+    import ast
     import json
 
     if key in BOOL_FIELDS:
@@ -327,5 +329,8 @@ def parse_setting(key: str, text: str) -> object:
     try:
         value = json.loads(text)
     except json.JSONDecodeError:
-        return text
+        try:
+            value = ast.literal_eval(text.strip())
+        except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):
+            return text
     return tuple(value) if isinstance(value, list) else value
