@@ -6,8 +6,9 @@
 * ``nav-gym bench``: throughput of the environment (:class:`nav_gym.cli.bench.Bench`).
 
 ``nav-gym <command> --help`` lists a command's options. Environment settings are ``--env KEY=VALUE``
-(repeatable) in every command; booleans are ``--flag`` / ``--no-flag``. A bad argument prints one
-line on stderr naming it and exits with status 2; Ctrl-C exits with 130, SIGTERM with 143.
+(repeatable) in evaluate, train and bench (compare runs named settings, ``--settings``); booleans are
+``--flag`` / ``--no-flag``. A bad argument prints one line on stderr naming it and exits with status 2;
+Ctrl-C exits with 130, SIGTERM with 143.
 
 This module is the top of the dependency chain (nav_gym <- baselines <- agents <- this): the
 environment's own commands live in :mod:`nav_gym.cli`, which never imports the packages above it,

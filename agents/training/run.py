@@ -43,15 +43,15 @@ from agents.training.checkpoints import AtomicCheckpointCallback, atomic_write_j
 from agents.training.resume import ResumeError, adopt_saved, load_newest, restore_buffer, resume_source, run_config
 from agents.training.sb3 import (StopAtTotalTimesteps, make_callbacks, make_model, make_training_venv,
                                  make_vec_normalize)
-from agents.training.settings import (OFF_POLICY_ONLY, PPO_ONLY, RUN_FIELDS, TrainSettings, canonical_env,
-                                      upgrade_saved_args)
+from agents.training.settings import (EVAL_SEED_OFFSET, OFF_POLICY_ONLY, PPO_ONLY, RUN_FIELDS, TrainSettings,
+                                      canonical_env, highest_seed, upgrade_saved_args)
 from agents.training.signals import StopSignals, StopTrainingOnSignal, exit_code
 from nav_gym.cli.settings import CommandError, env_settings
 from nav_gym.envs.config import SCENARIOS, EnvConfig
 from nav_gym.evaluation.output import OutputError, check_writable_folder
 from nav_gym.evaluation.runner import DEFAULT_SEED
 from nav_gym.robots import ROBOTS
-from nav_gym.validation import non_negative, non_negative_int, positive, positive_int
+from nav_gym.validation import integer, non_negative, non_negative_int, positive, positive_int
 
 __all__ = ["train"]
 
@@ -125,10 +125,11 @@ def _validate(args: TrainSettings) -> None:
         _option(positive_int, args, name)
     for name in ("eval_freq", "checkpoint_freq"):
         _option(non_negative_int, args, name)
-    highest = args.seed + 10_000 + max(args.eval_episodes, 1)
-    if args.seed < 0 or highest >= DEFAULT_SEED:
-        raise CommandError(f"--seed must be in [0, {DEFAULT_SEED - 10_000 - max(args.eval_episodes, 1) - 1}] so that "
-                           f"training never uses the evaluation seeds (>= {DEFAULT_SEED}), got {args.seed}")
+    try:
+        integer("--seed", args.seed, at_least=0, at_most=highest_seed(args.eval_episodes))
+    except ValueError as error:
+        raise CommandError(f"{error} (with --eval-episodes {args.eval_episodes}: training never meets the evaluation "
+                           f"seeds, >= {DEFAULT_SEED})") from None
     if args.residual:
         _option(positive, args, "residual_scale")
         _option(non_negative, args, "goal_gate_radius")
@@ -234,11 +235,11 @@ def _train(args: TrainSettings, env_kwargs: dict[str, Any], hp: Any, saved_confi
         print(json.dumps(config, indent=2))
 
         if args.eval_freq > 0:
-            eval_env = make_training_venv(env_kwargs, 1, args.seed + 10_000, **learner)
+            eval_env = make_training_venv(env_kwargs, 1, args.seed + EVAL_SEED_OFFSET, **learner)
             if normalize:
                 eval_env = make_vec_normalize(eval_env, False, hp.gamma, training=False)
                 eval_env.obs_rms = venv.obs_rms  # the training statistics, shared (VecNormalize does not sync them)
-        eval_seeds = [args.seed + 10_000 + i for i in range(args.eval_episodes)]
+        eval_seeds = [args.seed + EVAL_SEED_OFFSET + i for i in range(args.eval_episodes)]
         callbacks = [make_callbacks(out_dir, eval_env, eval_freq=args.eval_freq, eval_seeds=eval_seeds,
                                     verbose=args.verbose)]
         if args.checkpoint_freq > 0:

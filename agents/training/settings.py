@@ -23,7 +23,7 @@ import io
 import json
 import shlex
 from collections.abc import Sequence
-from typing import Any
+from typing import Annotated, Any
 
 import tyro
 
@@ -32,10 +32,27 @@ from nav_gym import _moved
 from nav_gym.cli.settings import EnvSettings, env_settings, options_of
 from nav_gym.envs.config import EnvConfig
 from nav_gym.envs.env import DEFAULT_MAX_EPISODE_STEPS
+from nav_gym.evaluation.runner import DEFAULT_SEED
 
-__all__ = ["TrainSettings", "RUN_FIELDS", "canonical_env", "upgrade_argv", "upgrade_saved_args", "parse_argv",
-           "settings_of", "settings_json", "settings_from_json", "command_line", "train_overrides", "OFF_POLICY_ONLY",
-           "PPO_ONLY"]
+__all__ = ["TrainSettings", "RUN_FIELDS", "EVAL_SEED_OFFSET", "highest_seed", "canonical_env", "upgrade_argv",
+           "upgrade_saved_args", "parse_argv", "settings_of", "settings_json", "settings_from_json", "command_line",
+           "train_overrides", "OFF_POLICY_ONLY", "PPO_ONLY"]
+
+EVAL_SEED_OFFSET = 10_000
+"""The periodic evaluation's episode i resets with seed + EVAL_SEED_OFFSET + i."""
+DEFAULT_EVAL_EPISODES = 20
+
+
+def highest_seed(eval_episodes: int) -> int:
+    """Returns the largest --seed a run with `eval_episodes` periodic-evaluation episodes may take, so that
+    neither its training nor its evaluation seeds reach the held-out suite's (>= DEFAULT_SEED)."""
+    return DEFAULT_SEED - EVAL_SEED_OFFSET - max(eval_episodes, 1) - 1
+
+
+_SEED_HELP = (f"Seed of the model and of the training envs (env i gets seed + i; periodic-evaluation episode i seed + "
+              f"{EVAL_SEED_OFFSET} + i): from 0 to {DEFAULT_SEED} - {EVAL_SEED_OFFSET + 1} - --eval-episodes, "
+              f"{highest_seed(DEFAULT_EVAL_EPISODES)} at the default {DEFAULT_EVAL_EPISODES}, so training never "
+              f"meets the held-out suite's seeds (>= {DEFAULT_SEED}).")
 
 
 @dataclasses.dataclass
@@ -64,15 +81,13 @@ class TrainSettings:
     """Total env steps of the run; with --resume, the total including the steps already done."""
     n_envs: int = 1
     """Parallel envs: SubprocVecEnv when > 1, DummyVecEnv when 1."""
-    seed: int = 0
-    """Seed of the model and of the training envs (env i gets seed + i; the eval env seed + 10000); kept below
-    nav_gym.evaluation.evaluator.DEFAULT_SEED - 10001 so training never meets the evaluation suite's seeds."""
+    seed: Annotated[int, tyro.conf.arg(help=_SEED_HELP)] = 0
     out_dir: str | None = None
     """Run directory (default runs/<algo>_<residual|pure>_<scenario>_<robot>_seed<seed>; with --resume, the resumed run's)."""
     eval_freq: int = 10_000
     """Evaluate at step 0 and every this many env steps on a separate env (curve in eval/curve.csv); keep the
     best model, never worse than the step-0 policy (0: never)."""
-    eval_episodes: int = 20
+    eval_episodes: int = DEFAULT_EVAL_EPISODES
     """Episodes per periodic evaluation (the same seeds each time: seed + 10000 + i)."""
     checkpoint_freq: int = 50_000
     """Save a checkpoint every this many env steps (0: never)."""
