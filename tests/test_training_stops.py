@@ -98,6 +98,13 @@ def test_sigterm_to_the_main_process_saves_a_resumable_checkpoint(tmp_path):
     assert load_trained_policy(checkpoint).model.num_timesteps == steps > 0
     buffers = list((out / "checkpoints").glob("model_replay_buffer_*_steps.pkl"))
     assert [b.name for b in buffers] == [f"model_replay_buffer_{steps}_steps.pkl"]
+    from agents.training.checkpoints import buffer_bytes_per_transition
+
+    with open(buffers[0], "rb") as handle:
+        saved = pickle.load(handle)
+    assert saved.saved_capacity == 50_000 and saved.size() * 2 in (steps, steps - 2)  # 2 envs a row
+    collected = saved.size() * 2 * buffer_bytes_per_transition(saved)
+    assert collected < buffers[0].stat().st_size < collected + 2**20  # what it collected, not 50,000 rows of it
     assert not [p for p in out.rglob(".*.tmp-*")]  # no temporary file left
     result = _train("--resume", str(out), "--total-timesteps", str(steps + 60), "--n-envs", "2")
     assert result.returncode == 0, result.stderr[-3000:]
@@ -126,7 +133,7 @@ def test_a_second_sigint_during_the_save_cannot_corrupt_it(tmp_path):
     observations = loaded.observations if isinstance(loaded.observations, dict) else {"flat": loaded.observations}
     for key, array in observations.items():  # stored compactly
         assert array.dtype == np.float32, key
-    assert loaded.buffer_size == 20000
+    assert loaded.saved_capacity == 20000 and loaded.buffer_size == loaded.size()  # saved: only what it holds
 
 
 @pytest.fixture(scope="module")

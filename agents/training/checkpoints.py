@@ -8,23 +8,29 @@ before the model, so a model file that exists has its statistics beside it (the 
 :mod:`agents.rl.run_files`'s). Signals that arrive during a save are deferred until it is done
 (:class:`agents.training.signals.StopSignals`).
 
-Only the newest checkpoint keeps a replay buffer: writing a new one deletes the older
-checkpoints' buffers, so repeated Ctrl-C or periodic buffer checkpoints do not pile up
-gigabytes. A checkpoint resumed without its buffer refills it first (:func:`warm_up_without_buffer`).
+A replay buffer is saved cut to the transitions it holds (:func:`filled_part`) and gets its capacity
+back when loaded (:func:`read_replay_buffer`). Only the newest checkpoint keeps a replay buffer: writing
+a new one deletes the older checkpoints' buffers, so repeated Ctrl-C or periodic buffer checkpoints do
+not pile up gigabytes. A checkpoint resumed without its buffer refills it first (:func:`warm_up_without_buffer`).
 """
 
 from __future__ import annotations
 
+import copy
 import os
 import re
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
+from stable_baselines3 import HerReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.save_util import save_to_pkl
 
 from agents.rl.run_files import CHECKPOINTS, RunFiles, checkpoint_files, final_files, is_temporary
 
-__all__ = ["atomic_write", "atomic_write_json", "save_model_files", "save_checkpoint", "AtomicCheckpointCallback",
+__all__ = ["atomic_write", "atomic_write_json", "filled_part", "restore_capacity", "write_replay_buffer",
+           "read_replay_buffer", "SAVED_CAPACITY", "save_model_files", "save_checkpoint", "AtomicCheckpointCallback",
            "remove_temporaries", "warm_up_without_buffer", "buffer_bytes_per_transition"]
 
 _BUFFER = re.compile(r"^model_replay_buffer_(\d+)_steps\.pkl$")
@@ -61,10 +67,79 @@ def atomic_write_json(path: str, data: Any) -> None:
     atomic_write(path, write)
 
 
+SAVED_CAPACITY = "saved_capacity"
+"""The attribute of a saved replay buffer cut to its filled part that holds the capacity it had (and gets back)."""
+
+
+def _rows(value: Any, length: int) -> bool:
+    """Returns True for one of a replay buffer's per-transition arrays (shape (length, n_envs, ...))."""
+    return isinstance(value, np.ndarray) and value.ndim >= 2 and value.shape[0] == length
+
+
+def filled_part(buffer: Any) -> Any:
+    """Returns ``buffer`` itself when full, else a shallow copy whose per-transition arrays hold only the stored
+    transitions (views, nothing copied), so that a checkpoint weighs what the run collected, not the capacity
+    SB3 allocates up front (a run to 1e12 steps stopped after 2,560 wrote 698 MB).
+
+    The copy is a valid full buffer of that many transitions, with the capacity it had in ``saved_capacity``;
+    :func:`restore_capacity` gives it back its capacity and position after loading.
+    """
+    capacity, filled = buffer.buffer_size, buffer.size()
+    if buffer.full or filled >= capacity:
+        return buffer
+    cut = copy.copy(buffer)  # HerReplayBuffer's pickling state (without its env) is what copy uses
+    for name, value in vars(buffer).items():
+        if _rows(value, capacity):
+            setattr(cut, name, value[:filled])
+        elif isinstance(value, dict) and value and all(_rows(v, capacity) for v in value.values()):
+            setattr(cut, name, {key: v[:filled] for key, v in value.items()})
+    cut.buffer_size, cut.pos, cut.full = filled, 0, filled > 0
+    setattr(cut, SAVED_CAPACITY, capacity)
+    return cut
+
+
+def restore_capacity(buffer: Any) -> Any:
+    """Returns a buffer that :func:`filled_part` cut (as loaded) with its capacity, position and arrays back, the
+    rest of them zero as SB3 allocates them; any other buffer as it is."""
+    capacity = getattr(buffer, SAVED_CAPACITY, None)
+    if capacity is None:
+        return buffer
+    filled = buffer.buffer_size
+
+    def grown(array: np.ndarray) -> np.ndarray:
+        out = np.zeros((capacity, *array.shape[1:]), dtype=array.dtype)
+        out[:filled] = array
+        return out
+
+    for name, value in list(vars(buffer).items()):
+        if _rows(value, filled):
+            setattr(buffer, name, grown(value))
+        elif isinstance(value, dict) and value and all(_rows(v, filled) for v in value.values()):
+            setattr(buffer, name, {key: grown(v) for key, v in value.items()})
+    buffer.buffer_size, buffer.pos, buffer.full = capacity, filled % capacity, filled == capacity
+    delattr(buffer, SAVED_CAPACITY)
+    return buffer
+
+
+def write_replay_buffer(model: Any, path: str) -> None:
+    """Pickles the filled part of ``model``'s replay buffer to ``path`` (:func:`filled_part`)."""
+    save_to_pkl(path, filled_part(model.replay_buffer))
+
+
+def read_replay_buffer(model: Any, path: str) -> None:
+    """Loads a replay buffer written by :func:`write_replay_buffer` (or SB3's own) into ``model``, its capacity
+    restored; a HER buffer's last episode is then closed, as SB3's own load does."""
+    model.load_replay_buffer(path, truncate_last_traj=False)
+    restore_capacity(model.replay_buffer)
+    if isinstance(model.replay_buffer, HerReplayBuffer):
+        model.replay_buffer.truncate_last_trajectory()
+
+
 def save_model_files(model: Any, files: RunFiles, *, save_replay_buffer: bool) -> None:
-    """Writes the replay buffer (if asked and present), the VecNormalize statistics, then the model, each atomically."""
+    """Writes the replay buffer (if asked and present; its filled part), the VecNormalize statistics, then the
+    model, each atomically."""
     if save_replay_buffer and getattr(model, "replay_buffer", None) is not None:
-        atomic_write(files.replay_buffer, model.save_replay_buffer)
+        atomic_write(files.replay_buffer, lambda tmp: write_replay_buffer(model, tmp))
     vec_normalize = model.get_vec_normalize_env()
     if vec_normalize is not None:
         atomic_write(files.vecnormalize, vec_normalize.save)

@@ -27,7 +27,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 import nav_gym
 from agents.rl import run_files as layout
-from agents.training.checkpoints import warm_up_without_buffer
+from agents.training.checkpoints import read_replay_buffer, warm_up_without_buffer
 from agents.training.sb3 import algorithm_class, folderless_logger
 
 __all__ = ["ResumeError", "NEVER_ADOPTED", "adopt_saved", "resume_source", "load_newest", "restore_buffer", "versions", "run_config"]
@@ -130,7 +130,7 @@ def restore_buffer(model: Any, files: Any, warm_up_steps: int) -> None:
         return
     if os.path.isfile(files.replay_buffer):
         try:
-            model.load_replay_buffer(files.replay_buffer)
+            read_replay_buffer(model, files.replay_buffer)
             print(f"loaded replay buffer {files.replay_buffer} ({model.replay_buffer.size()} transitions)")
             return
         except Exception as e:  # noqa: BLE001
