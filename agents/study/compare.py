@@ -67,9 +67,11 @@ class Compare:
         try:
             if self.cpus is not None and self.cpus < 1:
                 raise ValueError(f"--cpus must be an integer >= 1, got {self.cpus}")
-            if not self.dry_run:
+            if not self.dry_run:  # before Ray starts
                 from agents.study.scheduling import require_ray
+                from nav_gym.evaluation.output import check_writable_folder
 
+                check_writable_folder(self.out, "--out")
                 require_ray()
             failed = run_study(self.study, self.out, command=["nav-gym", "compare", *self.argv()],
                                address=self.address, num_cpus=self.cpus, dry_run=self.dry_run,
