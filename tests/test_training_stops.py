@@ -169,6 +169,19 @@ def test_a_checkpoint_without_buffer_resumes_with_a_warm_up_to_the_runs_own_targ
     assert config["args"]["total_timesteps"] == 300 and len(config["resumes"]) == 1
 
 
+def test_a_resume_takes_the_runs_own_options_and_stops_at_its_target(finished_run, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(finished_run, run)
+    for name in ("model.zip", "vecnormalize.pkl", "replay_buffer.pkl"):
+        (run / name).unlink(missing_ok=True)  # resumes from the checkpoint at 200 steps
+    result = _train("--resume", str(run), "--total-timesteps", "299")  # 99 steps: not a whole number of train_freq 4
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert _resume_steps(run) == 299
+    config = json.loads((run / "config.json").read_text())
+    assert config["args"]["eval_freq"] == 0 and config["args"]["checkpoint_freq"] == 200  # the run's, not defaults
+    assert not (run / "best").exists() and not (run / "eval").exists()
+
+
 def test_a_run_stopped_before_its_first_checkpoint_starts_again_from_step_0(finished_run, tmp_path):
     run = tmp_path / "run"
     run.mkdir()

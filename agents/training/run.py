@@ -246,7 +246,9 @@ def _train(args: TrainSettings, env_kwargs: dict[str, Any], hp: Any, saved_confi
             callbacks.append(AtomicCheckpointCallback(
                 out_dir, max(args.checkpoint_freq // args.n_envs, 1), shield=signals, verbose=args.verbose,
                 save_replay_buffer=args.save_replay_buffer and args.checkpoint_replay_buffer))
-        callbacks += [StopTrainingOnSignal(signals), StopAtTotalTimesteps(args.total_timesteps)]
+        callbacks.append(StopTrainingOnSignal(signals))
+        if getattr(model, "replay_buffer", None) is not None:  # PPO trains on whole rollouts: it ends after one
+            callbacks.append(StopAtTotalTimesteps(args.total_timesteps))
         try:
             with signals.training():
                 model.learn(total_timesteps=remaining, callback=CallbackList(callbacks),

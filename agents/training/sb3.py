@@ -184,15 +184,22 @@ class EpisodeMetricsCallback(BaseCallback):
 
 
 class StopAtTotalTimesteps(BaseCallback):
-    """Ends ``learn()`` at the env step that reaches ``total_timesteps`` (SB3's off-policy loop collects whole
-    ``train_freq`` chunks and would overshoot a target that is not a multiple of one, e.g. after a resume)."""
+    """Ends an off-policy ``learn()`` at the env step that reaches ``total_timesteps``, that step's transition
+    stored: SB3's loop collects whole ``train_freq`` chunks and would overshoot a target that is not a multiple
+    of one (e.g. after a resume), and a callback that stops it drops the transition of the step it stops on."""
 
     def __init__(self, total_timesteps: int) -> None:
         super().__init__(0)
         self.total_timesteps = int(total_timesteps)
 
     def _on_step(self) -> bool:
-        return self.model.num_timesteps < self.total_timesteps
+        if self.model.num_timesteps < self.total_timesteps:
+            return True
+        model, step = self.model, self.locals
+        model._update_info_buffer(step["infos"], step["dones"])
+        model._store_transition(model.replay_buffer, step["buffer_actions"], step["new_obs"], step["rewards"],
+                                step["dones"], step["infos"])
+        return False
 
 
 def make_callbacks(out_dir: str, eval_env: VecEnv | None, *, eval_freq: int, eval_seeds: Sequence[int],
