@@ -255,7 +255,7 @@ def test_the_seed_bound_of_the_help_is_the_one_enforced(tmp_path, capsys):
         assert cli.main([*argv, "--seed", str(highest)]) == 2
         assert "--out-dir" in _one_error_line(capsys, "train")
         assert cli.main([*argv, "--seed", str(highest + 1)]) == 2
-        assert f"--seed must be in [0, {highest}]" in _one_error_line(capsys, "train")
+        assert f"--seed must be an integer in [0, {highest}], got {highest + 1}" in _one_error_line(capsys, "train")
 
 
 def test_the_readme_names_the_commands_that_take_env_settings():

@@ -28,6 +28,7 @@ import tyro
 from agents.study.config import StudyConfig
 from nav_gym import _moved
 from nav_gym.cli.settings import CommandError, options_of
+from nav_gym.validation import positive_int
 
 __all__ = ["Compare"]
 
@@ -65,14 +66,8 @@ class Compare:
                                f"control to you; drop the flag and commit the study folder yourself "
                                f"(git add {self.out} && git commit)")
         try:
-            if self.cpus is not None and self.cpus < 1:
-                raise ValueError(f"--cpus must be an integer >= 1, got {self.cpus}")
-            if not self.dry_run:  # before Ray starts
-                from agents.study.scheduling import require_ray
-                from nav_gym.evaluation.output import check_writable_folder
-
-                check_writable_folder(self.out, "--out")
-                require_ray()
+            if self.cpus is not None:
+                positive_int("--cpus", self.cpus)
             failed = run_study(self.study, self.out, command=["nav-gym", "compare", *self.argv()],
                                address=self.address, num_cpus=self.cpus, dry_run=self.dry_run,
                                replace_unreproduced=self.replace_unreproduced)

@@ -28,6 +28,7 @@ from agents.study.report import source_commit, write_report
 from agents.study.tasks import commit, execute
 from agents.study.videos import NotReproduced, land_video, models_to_restore, replace_run, restore_model, video_jobs
 from agents.training.signals import interrupt_on_stop_signals
+from nav_gym.evaluation.output import check_writable_folder
 from nav_gym.evaluation.suites import SETTINGS
 
 __all__ = ["run_study", "estimate", "run_seconds_model", "portable_command", "DEFAULT_TRAIN_STEPS_PER_SECOND", "DEFAULT_EVAL_SECONDS_PER_EPISODE"]
@@ -174,9 +175,13 @@ def run_study(config: StudyConfig, out: Path, *, command: Sequence[str], address
     A run whose model a video needs is rerun (:mod:`agents.study.videos`); with `replace_unreproduced`
     a rerun that does not reproduce it replaces it, else it is a failure.
 
-    Raises ValueError if `out` holds a finished task of a different study (see agents.study.config.is_done).
+    Raises ValueError if `out` holds a finished task of a different study (see agents.study.config.is_done), or,
+    unless `dry_run`, if `out` cannot be written or Ray cannot be imported (checked before anything starts).
     """
     out = Path(out)
+    if not dry_run:
+        check_writable_folder(out, "--out")
+        scheduling.require_ray()
     command = portable_command(command)
     tasks = plan(config)
     done = [t for t in tasks if is_done(out, t)]

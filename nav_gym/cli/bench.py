@@ -32,6 +32,7 @@ import tyro
 
 from nav_gym import evaluation
 from nav_gym.cli.settings import CommandError, EnvSettings, env_settings
+from nav_gym.validation import positive_int
 
 __all__ = ["Bench", "measure", "random_policy", "MIN_RESETS"]
 
@@ -90,8 +91,10 @@ class Bench:
     def run(self, process: bool = False) -> int:
         """Runs the benchmark; prints its figures. Raises CommandError for a bad argument."""
 
-        if self.steps < 1:
-            raise CommandError(f"--steps must be an integer >= 1, got {self.steps}")
+        try:
+            positive_int("--steps", self.steps)
+        except ValueError as error:
+            raise CommandError(str(error)) from None
         if not self.processes or min(self.processes) < 1:
             raise CommandError(f"--processes must be integers >= 1, got {list(self.processes)}")
         (scenario,) = evaluation.resolve_scenarios(self.scenario)

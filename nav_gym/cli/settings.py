@@ -18,6 +18,7 @@ import tyro
 
 from nav_gym.envs.config import parse_setting
 from nav_gym.envs.env import DEFAULT_MAX_EPISODE_STEPS
+from nav_gym.validation import positive_int
 
 __all__ = ["EnvSettings", "CommandError", "parse_env_setting", "env_settings", "options_of"]
 
@@ -45,10 +46,12 @@ def parse_env_setting(text: str) -> tuple[str, Any]:
         value = parse_setting(key, raw)
     except ValueError as error:
         raise CommandError(f"--env {text}: {error}") from None
-    if key == "max_episode_steps" and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
-        # gym.make reads None or a count <= 0 as no time limit: an episode that stalls would never end
-        raise CommandError(f"--env max_episode_steps must be an integer >= 1 (control steps; the env id's default "
-                           f"is {DEFAULT_MAX_EPISODE_STEPS}), got {raw!r}")
+    if key == "max_episode_steps":  # gym.make reads None or a count <= 0 as no time limit: a stall never ends
+        try:
+            positive_int("--env max_episode_steps", value)
+        except ValueError:
+            raise CommandError(f"--env max_episode_steps must be an integer >= 1 (control steps; the env id's "
+                               f"default is {DEFAULT_MAX_EPISODE_STEPS}), got {raw!r}") from None
     return key, value
 
 
