@@ -24,7 +24,7 @@ from collections.abc import Sequence
 from typing import ClassVar
 
 from agents.study.compare import Compare
-from agents.training.settings import TrainSettings
+from agents.training.settings import TrainSettings, checked_run_dir
 from nav_gym.cli import Bench, Evaluate, run_commands
 
 __all__ = ["Train", "commands", "main", "train_main", "compare_main"]
@@ -40,6 +40,8 @@ class Train(TrainSettings):
     def run(self, process: bool = False) -> int:
         """Trains with these settings (:func:`agents.training.run.train`); `process`: the command is the process,
         which exits next."""
+        if self.resume is None:  # refused before SB3 and torch load (a resumed run's folder once it is found)
+            checked_run_dir(self)
         from agents.training.run import train  # SB3 and torch load when a run starts
 
         return train(self, process)

@@ -248,12 +248,13 @@ def test_the_help_texts_state_what_the_code_does(capsys):
 def test_the_seed_bound_of_the_help_is_the_one_enforced(tmp_path, capsys):
     from agents.training.settings import highest_seed
 
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "config.json").write_text("{}")  # a later check refuses it: the seed itself passed
     for episodes in (1, 20):
         highest = highest_seed(episodes)
-        argv = ["train", "--eval-episodes", str(episodes), "--out-dir", str(tmp_path / "file")]
-        (tmp_path / "file").write_text("")  # the next check refuses: the seed itself passed
+        argv = ["train", "--eval-episodes", str(episodes), "--out-dir", str(tmp_path / "run")]
         assert cli.main([*argv, "--seed", str(highest)]) == 2
-        assert "--out-dir" in _one_error_line(capsys, "train")
+        assert "already holds a run" in _one_error_line(capsys, "train")
         assert cli.main([*argv, "--seed", str(highest + 1)]) == 2
         assert f"--seed must be an integer in [0, {highest}], got {highest + 1}" in _one_error_line(capsys, "train")
 

@@ -44,11 +44,10 @@ from agents.training.resume import ResumeError, adopt_saved, load_newest, restor
 from agents.training.sb3 import (StopAtTotalTimesteps, make_callbacks, make_model, make_training_venv,
                                  make_vec_normalize)
 from agents.training.settings import (EVAL_SEED_OFFSET, OFF_POLICY_ONLY, PPO_ONLY, RUN_FIELDS, TrainSettings,
-                                      canonical_env, highest_seed, upgrade_saved_args)
+                                      canonical_env, checked_run_dir, highest_seed, upgrade_saved_args)
 from agents.training.signals import StopSignals, StopTrainingOnSignal, exit_code
 from nav_gym.cli.settings import CommandError, env_settings
 from nav_gym.envs.config import SCENARIOS, EnvConfig
-from nav_gym.evaluation.output import OutputError, check_writable_folder
 from nav_gym.evaluation.runner import DEFAULT_SEED
 from nav_gym.robots import ROBOTS
 from nav_gym.validation import integer, non_negative, non_negative_int, positive, positive_int
@@ -165,12 +164,7 @@ def train(args: TrainSettings, process: bool = False) -> int:
         if args.out_dir is None:
             args = dataclasses.replace(args, out_dir=resume_dir)
     env_kwargs = _env_kwargs(args)
-    out_dir = args.out_dir if args.out_dir is not None else \
-        layout.default_run_dir(args.algo, args.residual, args.scenario, args.robot, args.seed)
-    try:  # before anything is built; a folder made for the check is removed again
-        check_writable_folder(out_dir, "--out-dir")
-    except OutputError as e:
-        raise CommandError(str(e)) from None
+    out_dir = checked_run_dir(args)  # before anything is built
     hp = _hyperparameters(args)
     same_run = resume_dir is not None and os.path.abspath(out_dir) == resume_dir
     if layout.holds_run(out_dir) and not same_run:

@@ -28,13 +28,15 @@ from typing import Annotated, Any
 import tyro
 
 from agents.rl.residual import DEFAULT_GOAL_GATE_RADIUS, DEFAULT_RESIDUAL_SCALE
+from agents.rl.run_files import default_run_dir
 from nav_gym import _moved
-from nav_gym.cli.settings import EnvSettings, env_settings, options_of
+from nav_gym.cli.settings import CommandError, EnvSettings, env_settings, options_of
 from nav_gym.envs.config import EnvConfig
 from nav_gym.envs.env import DEFAULT_MAX_EPISODE_STEPS
+from nav_gym.evaluation.output import OutputError, check_writable_folder
 from nav_gym.evaluation.runner import DEFAULT_SEED
 
-__all__ = ["TrainSettings", "RUN_FIELDS", "EVAL_SEED_OFFSET", "highest_seed", "canonical_env", "upgrade_argv",
+__all__ = ["TrainSettings", "RUN_FIELDS", "EVAL_SEED_OFFSET", "highest_seed", "checked_run_dir", "canonical_env", "upgrade_argv",
            "upgrade_saved_args", "parse_argv", "settings_of", "settings_json", "settings_from_json", "command_line",
            "train_overrides", "OFF_POLICY_ONLY", "PPO_ONLY"]
 
@@ -155,6 +157,18 @@ __getattr__ = _moved.moved_names(__name__)  # names that moved: an error naming 
 
 _TRISTATE_FLAGS = tuple(f.name for f in dataclasses.fields(TrainSettings) if "DisallowNone" in str(f.type))
 """Booleans that default to None (decided by the run: --normalize) and were once written --name True|False|None."""
+
+
+def checked_run_dir(settings: TrainSettings) -> str:
+    """Returns the run directory `settings` write to (--out-dir, else the default one), once it is known to be a
+    folder this process can write to (nothing is left made); raises CommandError, one line naming --out-dir."""
+    folder = settings.out_dir if settings.out_dir is not None else \
+        default_run_dir(settings.algo, settings.residual, settings.scenario, settings.robot, settings.seed)
+    try:
+        check_writable_folder(folder, "--out-dir")
+    except OutputError as error:
+        raise CommandError(str(error)) from None
+    return folder
 
 
 def canonical_env(settings: dict[str, Any] | Sequence[str]) -> tuple[str, ...]:
