@@ -49,7 +49,7 @@ class RedundantArmNavEnv(gym.Env):
     at every physics step, Sat (25) to the joint velocity limits, the trajectory generator (24) and
     the inner loop (``inner_loop``: RISE (28) or PD); with ``control_mode="torque"`` it holds the
     torque over the physics steps of one control step, on top of the arm's gravity torque if
-    ``gravity_compensation``. Actions outside [-1, 1] are clipped.
+    ``gravity_compensation``. Actions outside [-1, 1] are clipped, with a warning the first time.
 
     | Num | Action | Min | Max | Unit |
     |---|---|---|---|---|
@@ -109,7 +109,8 @@ class RedundantArmNavEnv(gym.Env):
     control steps of 1 / ``control_frequency`` s when registered), and a blow-up of the simulation
     (``info["sim_unstable"]``: a non-finite state, or a joint faster than
     ``unstable_velocity_factor`` times its rated speed, which no drive reaches).
-    ``info["too_fast"]`` flags a joint above its rated speed without ending the episode.
+    ``info["too_fast"]`` flags a joint above its rated speed without ending the episode. A step after
+    a termination or a blow-up is a RuntimeError that asks for ``reset()``.
 
     ## Arguments
     ``gym.make(id, render_mode=None, **kwargs)``: ``render_mode`` is None, "rgb_array" or "human"
