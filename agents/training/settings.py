@@ -59,7 +59,7 @@ _SEED_HELP = (f"Seed of the model and of the training envs (env i gets seed + i;
 
 @dataclasses.dataclass
 class TrainSettings:
-    """A residual (a = clip(a_ref + scale * a_res, -1, 1)) or pure RL run on NavGym/RedundantArmNav-v1."""
+    """A residual (a = clip(a_ref + scale * a_res, -1, 1)) or pure RL run on the current env id (nav_gym.ENV_ID)."""
 
     algo: str = "sac"
     """Algorithm: a name of agents.rl.hyperparameters.HYPERPARAMETERS (sac, td3, ppo; defaults from rl-baselines3-zoo)."""
