@@ -168,11 +168,16 @@ def test_a_study_task_recorded_with_env_kwargs_is_still_done(tmp_path):
         is_done(tmp_path, task)
 
 
-def test_the_committed_study_runs_are_done_for_the_default_study():
-    """results/comparison recorded each run's train arguments; the plan's typed settings ask for the same runs."""
+def test_the_committed_study_runs_are_done_for_the_default_study(monkeypatch):
+    """results/comparison recorded each run's train arguments; the plan's typed settings ask for the same runs
+    (on the env id the committed runs were made on)."""
+    import nav_gym
     from agents.study.config import StudyConfig, is_done, plan
 
     out = REPO / "results" / "comparison"
+    made_on = {json.loads(p.read_text())["spec"]["env_id"] for p in out.glob("runs/*/*/*/result.json")}
+    assert len(made_on) == 1
+    monkeypatch.setattr(nav_gym, "ENV_ID", made_on.pop())
     runs = [task for task in plan(StudyConfig()) if task.seed is not None
             and (out / task.directory / "result.json").is_file()]
     assert runs, "results/comparison holds no finished run"

@@ -18,6 +18,7 @@ from agents.study.config import METHODS, StudyConfig, Task, is_done, plan
 from agents.study.report import (NO_REFERENCE_SUCCESS, go_no_go, source_commit, steps_to_reach,
                                  steps_to_reach_reference)
 from agents.study.tasks import WORK_PREFIX, commit, curve_rows, execute
+import nav_gym
 from nav_gym.evaluation.evaluator import DEFAULT_SEED
 from nav_gym.reporting.statistics import wilson_interval
 
@@ -214,7 +215,7 @@ def test_two_run_study_lands_its_results_and_a_resume_skips_the_finished_run(ray
     records = {r["method"]: r for r in summary["records"]}
     assert set(records) == {"reference", "residual_sac"}
     for record in records.values():
-        assert record["n_episodes"] == 2 and record["env_id"] == "NavGym/RedundantArmNav-v1"
+        assert record["n_episodes"] == 2 and record["env_id"] == nav_gym.ENV_ID
         assert record["success_ci95"][0] <= record["success_rate"] <= record["success_ci95"][1]
     assert records["residual_sac"]["seeds"] == [0] and records["residual_sac"]["env_steps_per_run"] == 120
     assert summary["bar"]["reached"] is False and summary["missing_tasks"] == []
