@@ -22,9 +22,9 @@ import tyro
 from nav_gym.evaluation.policies import PRIVILEGED_POLICIES
 from nav_gym.reporting.result_files import write_text_atomic
 
-COLUMNS = (("success", "success %"), ("success_of_solvable", "success of solvable %"), ("solvable", "solvable %"),
-           ("collision", "collision %"), ("collision_floor", "floor %"), ("collision_self", "self %"),
-           ("boundary_violation", "boundary %"), ("joint_limit_violation", "joint limit %"))
+COLUMNS = (("success", "success %"), ("collision", "collision %"), ("solvable", "solvable %"),
+           ("success_of_solvable", "success of solvable %"), ("collision_floor", "floor %"),
+           ("collision_self", "self %"), ("boundary_violation", "boundary %"), ("joint_limit_violation", "joint limit %"))
 """The rate columns (summary key without ``_rate``, header), each shown where some run has it."""
 
 
