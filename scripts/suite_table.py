@@ -7,7 +7,8 @@ without one are labelled with their version directory's name. Where the runs hav
 table shows the kinds of collision (floor, self) and, from the suite's certificates
 (``nav_gym.evaluation.certificates``), the share of episodes the privileged planner solved
 ("solvable") and each policy's success among those; the oracle's rows say "(privileged)". Rows
-are ordered by robot, scenario, then policy (the oracle last: the ceiling under its scenario).
+are ordered by robot, scenario, then policy in the suite's order (the oracle last: the ceiling
+under its scenario).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import pandas as pd
 import tyro
 
 from nav_gym.evaluation.policies import PRIVILEGED_POLICIES
+from nav_gym.evaluation.suites import REFERENCE_SUITE
 from nav_gym.reporting.result_files import write_text_atomic
 
 COLUMNS = (("success", "success %"), ("collision", "collision %"), ("solvable", "solvable %"),
@@ -52,9 +54,11 @@ def table(root: Path) -> str:
         return ""
     frame = pd.concat(rows, ignore_index=True)
     columns = [(key, header) for key, header in COLUMNS if f"{key}_rate" in frame.columns]
-    frame["_last"] = frame["policy"].isin(PRIVILEGED_POLICIES)
+    order = {name: k for k, name in enumerate(REFERENCE_SUITE.policies)}
+    frame["_policy"] = [len(order) + 1 if name in PRIVILEGED_POLICIES else order.get(name, len(order))
+                        for name in frame["policy"]]
     frame["_scenario"] = frame.groupby("scenario", sort=False).ngroup()
-    frame = frame.sort_values(["robot", "_scenario", "_last"], kind="stable")
+    frame = frame.sort_values(["robot", "_scenario", "_policy"], kind="stable")
     lines = ["| env | robot | policy | scenario | n | " + " | ".join(h for _, h in columns) + " | time to goal s |\n",
              "|---|---|---|---|---|" + "---|" * len(columns) + "---|\n"]
     for _, row in frame.iterrows():
