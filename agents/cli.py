@@ -7,8 +7,9 @@
 * ``nav-gym bench``: throughput of the environment (:class:`nav_gym.cli.bench.Bench`).
 
 ``nav-gym <command> --help`` lists a command's options. Environment settings are ``--env KEY=VALUE``
-(repeatable) in every command; booleans are ``--flag`` / ``--no-flag``. A bad argument prints one
-line on stderr naming it and exits with status 2; Ctrl-C exits with 130, SIGTERM with 143.
+(repeatable) in evaluate, train and bench (compare runs named settings, ``--settings``); booleans are
+``--flag`` / ``--no-flag``. A bad argument prints one line on stderr naming it and exits with status 2;
+Ctrl-C exits with 130, SIGTERM with 143.
 
 This module is the top of the dependency chain (nav_gym <- baselines <- agents <- this): the
 environment's own commands live in :mod:`nav_gym.cli`, which never imports the packages above it,
@@ -28,7 +29,7 @@ import tyro
 
 from agents.rl.validation import SELECTION_ALPHA, VALIDATION_EPISODES
 from agents.study.compare import Compare
-from agents.training.settings import TrainSettings
+from agents.training.settings import TrainSettings, checked_run_dir
 from nav_gym.cli import Bench, CommandError, Evaluate, run_commands
 
 __all__ = ["Train", "Select", "commands", "main", "train_main", "compare_main"]
@@ -36,7 +37,7 @@ __all__ = ["Train", "Select", "commands", "main", "train_main", "compare_main"]
 
 @dataclasses.dataclass
 class Train(TrainSettings):
-    """Train a residual (a = clip(a_ref + scale * a_res, -1, 1)) or pure RL policy on NavGym/RedundantArmNav-v1."""
+    """Train a residual (a = clip(a_ref + scale * a_res, -1, 1)) or pure RL policy on the current env id (nav_gym.ENV_ID)."""
 
     handles_stop_signals: ClassVar[bool] = True
     """SIGINT/SIGTERM end training at the next step with a checkpoint (agents.training.signals), not a KeyboardInterrupt."""
@@ -44,6 +45,8 @@ class Train(TrainSettings):
     def run(self, process: bool = False) -> int:
         """Trains with these settings (:func:`agents.training.run.train`); `process`: the command is the process,
         which exits next."""
+        if self.resume is None:  # refused before SB3 and torch load (a resumed run's folder once it is found)
+            checked_run_dir(self)
         from agents.training.run import train  # SB3 and torch load when a run starts
 
         return train(self, process)

@@ -23,7 +23,7 @@ import tyro
 
 @dataclasses.dataclass
 class Args:
-    """Time a residual training recipe on NavGym/RedundantArmNav-v1."""
+    """Time a residual training recipe on the current env id (nav_gym.ENV_ID)."""
 
     processes: tuple[int, ...] = (1, 2)
     """Numbers of runs to time side by side, one process each."""
@@ -34,7 +34,7 @@ class Args:
     scenario: str = "cluttered"
     """Scenario."""
     train_args: str = ""
-    """The recipe: nav-gym train arguments, one string (e.g. "--actor-l2-weight 1 --critic-layer-norm")."""
+    """The recipe: nav-gym train arguments, one string (e.g. --train-args="--actor-l2-weight 1 --critic-layer-norm", with "=" since the value starts with --)."""
     torch_threads: int = 1
     """torch.set_num_threads (train.py's default)."""
 

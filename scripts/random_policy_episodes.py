@@ -1,7 +1,7 @@
 """How long episodes of a uniformly random policy last, and how they end: the torque mode's check (random
 actions must not end every episode at once).
 
-Usage: python scripts/random_policy_episodes.py [--env-id NavGym/RedundantArmNav-v1]
+Usage: python scripts/random_policy_episodes.py [--env-id NavGym/RedundantArmNav-v2]
        [--env control_mode=torque] [--scenario sparse] [--episodes 20] [--steps 50] [--robots kuka_iiwa panda]
 
 For each robot: the fraction of episodes that last at least 1 s (``control_frequency`` steps),
@@ -17,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 import tyro
 
-import nav_gym  # noqa: F401  (registers the ids)
+import nav_gym
 from nav_gym.cli.settings import EnvSettings, env_settings
 
 
@@ -25,8 +25,8 @@ from nav_gym.cli.settings import EnvSettings, env_settings
 class Args:
     """How long episodes of a uniformly random policy last, and how they end."""
 
-    env_id: str = "NavGym/RedundantArmNav-v1"
-    """Env id."""
+    env_id: str = nav_gym.ENV_ID
+    """Env id (default: the current one)."""
     env: EnvSettings = ("control_mode=torque",)
     """An environment setting KEY=VALUE, repeatable (default: torque control, the torque mode's check)."""
     scenario: str = "sparse"

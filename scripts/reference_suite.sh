@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
-# The figures of the reference controller (with its named deviations), the controller exactly
-# as printed, and the two ablations: 100 seeded episodes per scenario (seeds 100000-100099), both
-# robots, on the current env id (nav_gym.ENV_ID, e.g. v1). Writes
+# The reference suite: the reference controller (with its named deviations), the controller exactly
+# as printed, the two ablations and the privileged oracle planner (the ceiling; needs OMPL,
+# pip install ".[oracle]"): 100 seeded episodes per scenario (seeds 100000-100099), both robots,
+# on the current env id (nav_gym.ENV_ID, e.g. v2). Where results/certified/ holds the suite's
+# certificates, every run reports which episodes are solvable and its success among them. Writes
 # results/reference_suite/<version>/<robot>/<policy>/
 # and, beside each run's files, run.json (env id, git commit, command). Runs already complete
 # (a run.json present) are skipped, so an interrupted suite resumes where it stopped.
@@ -9,9 +11,9 @@
 #   then: python scripts/suite_table.py results/reference_suite/<version>  (the README's table)
 #   The suite is nav_gym.evaluation.suites.REFERENCE_SUITE: its robots, its scenarios, its policies (the
 #   default; name some to run only those) and its episodes (the default). SCENARIOS="empty sparse"
-#   in the environment restricts the scenarios.
+#   or ROBOTS=panda in the environment restricts the scenarios or the robots.
 set -euo pipefail
-usage() { sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,/^set -euo/p' "$0" | sed '$d; s/^# \{0,1\}//'; }
 case "${1:-}" in
   -h|--help) usage; exit 0 ;;
 esac
@@ -25,7 +27,7 @@ workers="${2:-1}"
 shift $(( $# > 2 ? 2 : $# ))
 policies=("$@")
 [ ${#policies[@]} -eq 0 ] && read -r -a policies <<< "$(suite 'print(*s.policies)')"
-read -r -a robots <<< "$(suite 'print(*s.robots)')"
+read -r -a robots <<< "${ROBOTS:-$(suite 'print(*s.robots)')}"
 suite_scenarios=$(suite 'assert all(not setting(n)[1] for n in s.settings), "settings with fields need --env"; print(*(setting(n)[0] for n in s.settings))')
 env_id=$("$python" -c "import nav_gym; print(nav_gym.ENV_ID)")
 version="${env_id##*-}"

@@ -98,6 +98,13 @@ def test_sigterm_to_the_main_process_saves_a_resumable_checkpoint(tmp_path):
     assert load_trained_policy(checkpoint).model.num_timesteps == steps > 0
     buffers = list((out / "checkpoints").glob("model_replay_buffer_*_steps.pkl"))
     assert [b.name for b in buffers] == [f"model_replay_buffer_{steps}_steps.pkl"]
+    from agents.training.checkpoints import buffer_bytes_per_transition
+
+    with open(buffers[0], "rb") as handle:
+        saved = pickle.load(handle)
+    assert saved.saved_capacity == 50_000 and saved.size() * 2 in (steps, steps - 2)  # 2 envs a row
+    collected = saved.size() * 2 * buffer_bytes_per_transition(saved)
+    assert collected < buffers[0].stat().st_size < collected + 2**20  # what it collected, not 50,000 rows of it
     assert not [p for p in out.rglob(".*.tmp-*")]  # no temporary file left
     result = _train("--resume", str(out), "--total-timesteps", str(steps + 60), "--n-envs", "2")
     assert result.returncode == 0, result.stderr[-3000:]
@@ -126,7 +133,7 @@ def test_a_second_sigint_during_the_save_cannot_corrupt_it(tmp_path):
     observations = loaded.observations if isinstance(loaded.observations, dict) else {"flat": loaded.observations}
     for key, array in observations.items():  # stored compactly
         assert array.dtype == np.float32, key
-    assert loaded.buffer_size == 20000
+    assert loaded.saved_capacity == 20000 and loaded.buffer_size == loaded.size()  # saved: only what it holds
 
 
 @pytest.fixture(scope="module")
@@ -160,6 +167,19 @@ def test_a_checkpoint_without_buffer_resumes_with_a_warm_up_to_the_runs_own_targ
     assert _resume_steps(run) == 300
     config = json.loads((run / "config.json").read_text())
     assert config["args"]["total_timesteps"] == 300 and len(config["resumes"]) == 1
+
+
+def test_a_resume_takes_the_runs_own_options_and_stops_at_its_target(finished_run, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(finished_run, run)
+    for name in ("model.zip", "vecnormalize.pkl", "replay_buffer.pkl"):
+        (run / name).unlink(missing_ok=True)  # resumes from the checkpoint at 200 steps
+    result = _train("--resume", str(run), "--total-timesteps", "299")  # 99 steps: not a whole number of train_freq 4
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert _resume_steps(run) == 299
+    config = json.loads((run / "config.json").read_text())
+    assert config["args"]["eval_freq"] == 0 and config["args"]["checkpoint_freq"] == 200  # the run's, not defaults
+    assert not (run / "best").exists() and not (run / "eval").exists()
 
 
 def test_a_run_stopped_before_its_first_checkpoint_starts_again_from_step_0(finished_run, tmp_path):

@@ -17,7 +17,7 @@ from nav_gym.evaluation.runner import DEFAULT_SEED
 from nav_gym.validation import integer
 
 __all__ = ["VALIDATION_SEED", "VALIDATION_EPISODES", "SELECTION_ALPHA", "COLLISION_MARGIN", "validation_seeds",
-           "check_training_seed"]
+           "highest_training_seed"]
 
 VALIDATION_SEED = 50_000
 """Reset seed of validation episode 0 (episode i: VALIDATION_SEED + i)."""
@@ -40,10 +40,6 @@ def validation_seeds(episodes: int = VALIDATION_EPISODES, first: int = VALIDATIO
     return [first + i for i in range(episodes)]
 
 
-def check_training_seed(seed: int, n_envs: int) -> None:
-    """Raises ValueError unless the training seeds seed .. seed + n_envs - 1 lie below the validation seeds."""
-    highest = VALIDATION_SEED - n_envs
-    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= highest:
-        raise ValueError(f"seed must be an integer in [0, {highest}] so that training (seed + i, i < n_envs = "
-                         f"{n_envs}) never uses the validation seeds (>= {VALIDATION_SEED}) or the held-out ones "
-                         f"(>= {DEFAULT_SEED}), got {seed!r}")
+def highest_training_seed(n_envs: int) -> int:
+    """Returns the largest --seed a run with ``n_envs`` training envs may take (its envs use seed .. seed + n_envs - 1)."""
+    return VALIDATION_SEED - n_envs

@@ -28,6 +28,7 @@ import tyro
 from agents.study.config import StudyConfig
 from nav_gym import _moved
 from nav_gym.cli.settings import CommandError, options_of
+from nav_gym.validation import positive_int
 
 __all__ = ["Compare"]
 
@@ -37,7 +38,7 @@ __getattr__ = _moved.moved_names(__name__)  # names that moved: an error naming 
 @dataclasses.dataclass(frozen=True)
 class Compare:
     """Run the comparison study: train the learned methods, evaluate every method, report (stop it at any
-    moment; the same command resumes it)."""
+    moment; the same command resumes it). Needs Ray core: pip install ".[study]" (--dry-run does not)."""
 
     study: Annotated[StudyConfig, tyro.conf.OmitArgPrefixes] = StudyConfig()
     """The study."""
@@ -65,8 +66,8 @@ class Compare:
                                f"control to you; drop the flag and commit the study folder yourself "
                                f"(git add {self.out} && git commit)")
         try:
-            if self.cpus is not None and self.cpus < 1:
-                raise ValueError(f"--cpus must be an integer >= 1, got {self.cpus}")
+            if self.cpus is not None:
+                positive_int("--cpus", self.cpus)
             failed = run_study(self.study, self.out, command=["nav-gym", "compare", *self.argv()],
                                address=self.address, num_cpus=self.cpus, dry_run=self.dry_run,
                                replace_unreproduced=self.replace_unreproduced)

@@ -42,18 +42,19 @@ from agents.rl.loading import make_env_id
 from agents.rl.residual_family import FAMILY_HYPERPARAMETERS, RESIDUAL_FAMILIES, ResidualSettings
 from agents.rl.setpoint import SetpointSettings
 from agents.rl.stall_gate import StallGateSettings
-from agents.rl.validation import VALIDATION_EPISODES, VALIDATION_SEED, check_training_seed, validation_seeds
+from agents.rl.validation import VALIDATION_EPISODES, VALIDATION_SEED, highest_training_seed, validation_seeds
 from agents.training.checkpoints import AtomicCheckpointCallback, atomic_write_json, remove_temporaries, save_checkpoint
 from agents.training.resume import ResumeError, adopt_saved, load_newest, restore_buffer, resume_source, run_config
-from agents.training.sb3 import make_callbacks, make_model, make_training_venv, make_vec_normalize
+from agents.training.sb3 import (StopAtTotalTimesteps, make_callbacks, make_model, make_training_venv,
+                                 make_vec_normalize)
 from agents.training.selection import select_run
 from agents.training.settings import (OFF_POLICY_ONLY, PPO_ONLY, RUN_FIELDS, TrainSettings, canonical_env,
-                                      upgrade_saved_args)
+                                      checked_run_dir, upgrade_saved_args)
 from agents.training.signals import StopSignals, StopTrainingOnSignal, exit_code
 from nav_gym.cli.settings import CommandError, env_settings
 from nav_gym.envs.config import SCENARIOS, EnvConfig
 from nav_gym.robots import ROBOTS
-from nav_gym.validation import non_negative, non_negative_int, positive, positive_int
+from nav_gym.validation import integer, non_negative, non_negative_int, positive, positive_int
 
 __all__ = ["train"]
 
@@ -132,16 +133,13 @@ def _validate(args: TrainSettings) -> None:
         _option(positive_int, args, name)
     for name in ("eval_freq", "checkpoint_freq"):
         _option(non_negative_int, args, name)
-    if not 0 <= args.select_episodes <= VALIDATION_EPISODES:
-        raise CommandError(f"--select-episodes must be an integer in [0, {VALIDATION_EPISODES}] (the validation "
-                           f"seeds), got {args.select_episodes}")
     try:
-        check_training_seed(args.seed, args.n_envs)
-    except ValueError as e:
-        raise CommandError(f"--{e}") from None
-    if args.eval_episodes > VALIDATION_EPISODES:
-        raise CommandError(f"--eval-episodes must be an integer in [1, {VALIDATION_EPISODES}] (the validation seeds), "
-                           f"got {args.eval_episodes}")
+        integer("--select-episodes", args.select_episodes, at_least=0, at_most=VALIDATION_EPISODES)
+        integer("--eval-episodes", args.eval_episodes, at_least=1, at_most=VALIDATION_EPISODES)
+        integer("--seed", args.seed, at_least=0, at_most=highest_training_seed(args.n_envs))
+    except ValueError as error:
+        raise CommandError(f"{error} (the validation seeds are {VALIDATION_SEED}-{VALIDATION_SEED + VALIDATION_EPISODES - 1}"
+                           f"; the training envs' seeds, seed + i for i < --n-envs, stay below them)") from None
     if args.residual:
         _option(positive, args, "residual_scale")
         _option(non_negative, args, "goal_gate_radius")
@@ -211,9 +209,8 @@ def train(args: TrainSettings, process: bool = False) -> int:
         if args.out_dir is None:
             args = dataclasses.replace(args, out_dir=resume_dir)
     env_kwargs = _env_kwargs(args)
+    out_dir = checked_run_dir(args)  # before anything is built
     hp = _hyperparameters(args)
-    out_dir = args.out_dir if args.out_dir is not None else \
-        layout.default_run_dir(args.algo, args.residual, args.scenario, args.robot, args.seed)
     same_run = resume_dir is not None and os.path.abspath(out_dir) == resume_dir
     if layout.holds_run(out_dir) and not same_run:
         raise CommandError(f"--out-dir {out_dir!r} already holds a run (config.json, model.zip, checkpoints/ or "
@@ -303,6 +300,8 @@ def _train(args: TrainSettings, env_kwargs: dict[str, Any], hp: Any, saved_confi
                 out_dir, max(args.checkpoint_freq // (args.n_envs * k), 1), shield=signals, verbose=args.verbose,
                 save_replay_buffer=args.save_replay_buffer and args.checkpoint_replay_buffer))
         callbacks.append(StopTrainingOnSignal(signals))
+        if getattr(model, "replay_buffer", None) is not None:  # PPO trains on whole rollouts: it ends after one
+            callbacks.append(StopAtTotalTimesteps(args.total_timesteps))
         try:
             with signals.training():
                 model.learn(total_timesteps=remaining, callback=CallbackList(callbacks),

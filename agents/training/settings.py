@@ -23,24 +23,32 @@ import io
 import json
 import shlex
 from collections.abc import Sequence
-from typing import Any
+from typing import Annotated, Any
 
 import tyro
 
 from agents.rl.residual import DEFAULT_GOAL_GATE_RADIUS, DEFAULT_RESIDUAL_SCALE
+from agents.rl.run_files import default_run_dir
+from agents.rl.validation import VALIDATION_SEED, highest_training_seed
 from nav_gym import _moved
-from nav_gym.cli.settings import EnvSettings, env_settings, options_of
+from nav_gym.cli.settings import CommandError, EnvSettings, env_settings, options_of
 from nav_gym.envs.config import EnvConfig
 from nav_gym.envs.env import DEFAULT_MAX_EPISODE_STEPS
+from nav_gym.evaluation.output import OutputError, check_writable_folder
+from nav_gym.evaluation.runner import DEFAULT_SEED
 
-__all__ = ["TrainSettings", "RUN_FIELDS", "canonical_env", "upgrade_argv", "upgrade_saved_args", "parse_argv",
-           "settings_of", "settings_json", "settings_from_json", "command_line", "train_overrides", "OFF_POLICY_ONLY",
-           "PPO_ONLY"]
+__all__ = ["TrainSettings", "RUN_FIELDS", "checked_run_dir", "canonical_env", "upgrade_argv",
+           "upgrade_saved_args", "parse_argv", "settings_of", "settings_json", "settings_from_json", "command_line",
+           "train_overrides", "OFF_POLICY_ONLY", "PPO_ONLY"]
+
+_SEED_HELP = (f"Seed of the model and of the training envs (env i gets seed + i): from 0 to {VALIDATION_SEED} - "
+              f"--n-envs, {highest_training_seed(1)} with one env, so training never meets the validation seeds "
+              f"(>= {VALIDATION_SEED}, agents.rl.validation) or the held-out suite's (>= {DEFAULT_SEED}).")
 
 
 @dataclasses.dataclass
 class TrainSettings:
-    """A residual (a = clip(a_ref + scale * a_res, -1, 1)) or pure RL run on NavGym/RedundantArmNav-v1."""
+    """A residual (a = clip(a_ref + scale * a_res, -1, 1)) or pure RL run on the current env id (nav_gym.ENV_ID)."""
 
     algo: str = "sac"
     """Algorithm: a name of agents.rl.hyperparameters.HYPERPARAMETERS (sac, td3, ppo; defaults from rl-baselines3-zoo)."""
@@ -74,14 +82,13 @@ class TrainSettings:
     max_episode_steps: int = DEFAULT_MAX_EPISODE_STEPS
     """Time limit of an episode in control steps (the env id's default; at 25 Hz, 25 steps = 1 s)."""
     env: EnvSettings = ()
-    """A further environment setting KEY=VALUE (an EnvConfig field), repeatable, e.g. --env n_sensors=6."""
+    """A further environment setting KEY=VALUE (an EnvConfig field), repeatable, e.g. --env n_sensors=6; a pair as
+    "mass_scale_range=(0.8,1.1)" or [0.8,1.1]."""
     total_timesteps: int = 200_000
     """Total env steps of the run; with --resume, the total including the steps already done."""
     n_envs: int = 1
     """Parallel envs: SubprocVecEnv when > 1, DummyVecEnv when 1."""
-    seed: int = 0
-    """Seed of the model and of the training envs (env i gets seed + i); kept below the validation seeds
-    (agents.rl.validation.VALIDATION_SEED - n_envs), so training never meets the validation or held-out seeds."""
+    seed: Annotated[int, tyro.conf.arg(help=_SEED_HELP)] = 0
     out_dir: str | None = None
     """Run directory (default runs/<algo>_<residual|pure>_<scenario>_<robot>_seed<seed>; with --resume, the resumed run's)."""
     eval_freq: int = 10_000
@@ -143,7 +150,8 @@ class TrainSettings:
     checkpoint_replay_buffer: bool = False
     """SAC/TD3: also save the replay buffer with every periodic checkpoint (large: buffer_size x ~2.3 kB)."""
     resume: str | None = None
-    """Continue a run: its directory or a model .zip in it (settings left at their defaults are taken from it)."""
+    """Continue a run: its directory or a model .zip in it. Every option left at its default is the run's own (its
+    settings, --eval-freq, --checkpoint-freq, --seed, ...; --total-timesteps: its target); one given applies from here."""
     progress_bar: bool = True
     """Show SB3's progress bar."""
     tensorboard: bool = True
@@ -175,6 +183,18 @@ __getattr__ = _moved.moved_names(__name__)  # names that moved: an error naming 
 
 _TRISTATE_FLAGS = tuple(f.name for f in dataclasses.fields(TrainSettings) if "DisallowNone" in str(f.type))
 """Booleans that default to None (decided by the run: --normalize) and were once written --name True|False|None."""
+
+
+def checked_run_dir(settings: TrainSettings) -> str:
+    """Returns the run directory `settings` write to (--out-dir, else the default one), once it is known to be a
+    folder this process can write to (nothing is left made); raises CommandError, one line naming --out-dir."""
+    folder = settings.out_dir if settings.out_dir is not None else \
+        default_run_dir(settings.algo, settings.residual, settings.scenario, settings.robot, settings.seed)
+    try:
+        check_writable_folder(folder, "--out-dir")
+    except OutputError as error:
+        raise CommandError(str(error)) from None
+    return folder
 
 
 def canonical_env(settings: dict[str, Any] | Sequence[str]) -> tuple[str, ...]:

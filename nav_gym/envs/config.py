@@ -54,7 +54,7 @@ MAX_SETTLE_STEPS = 100_000
 """Most physics steps a reset's settle may take (settle_time * physics_frequency): about 2.5 s of
 wall time at the 25 us a physics step costs on the reference machine; the default takes 1000."""
 BOOL_FIELDS = ("randomize_dynamics", "terminate_on_collision", "terminate_on_boundary", "gravity_warm_start",
-               "gravity_compensation", "clearance_metric")
+               "gravity_compensation", "clearance_metric", "floor_collision", "self_collision")
 _TRUE_TEXT = ("true", "1", "yes", "on")
 _FALSE_TEXT = ("false", "0", "no", "off")
 
@@ -146,6 +146,12 @@ class EnvConfig:
     clearance_metric: bool = True
     # Simulator blow-up guard: |dq| above this multiple of the velocity limits is unstable.
     unstable_velocity_factor: float = 10.0
+    # A solid floor and a solid arm (v2; v0 and v1: False, where the floor is drawn only and links pass
+    # through each other): contact with the plane z = 0, or between two links outside the robot's
+    # allowed-collision matrix, is a collision (info["collision_floor"], info["collision_self"]), and the
+    # reset's start and goal configurations keep clear of both (nav_gym.sim.collision, nav_gym.sim.scenes).
+    floor_collision: bool = True
+    self_collision: bool = True
 
     def __post_init__(self) -> None:
         _choice("robot", self.robot, tuple(sorted(ROBOTS)))
@@ -289,6 +295,12 @@ class EnvConfig:
                 "narrow those ranges, or lower the gains")
 
     @property
+    def solid_world(self) -> bool:
+        """Returns True if the floor or the arm itself counts as a collision (v2): ``info`` then tells the
+        kinds apart (``collision_obstacle``, ``collision_floor``, ``collision_self``)."""
+        return self.floor_collision or self.self_collision
+
+    @property
     def max_goal_distance(self) -> float:
         """Returns the largest |x_e - x*| (m) while x_e and x* are inside the workspace sphere: 2 r_w."""
         return 2.0 * self.workspace_radius
@@ -310,11 +322,13 @@ class EnvConfig:
 
 
 def parse_setting(key: str, text: str) -> object:
-    """Returns the typed value of a command-line setting ``key=text``: JSON if it parses (lists become
-    tuples), else the text; a bool field (BOOL_FIELDS) takes true/false/1/0/yes/no/on/off in any case.
+    """Returns the typed value of a command-line setting ``key=text``: JSON if it parses, else a Python literal
+    (``(0.4, 1.2)``, ``None``), else the text; lists become tuples, so a pair is ``[0.4,1.2]`` or ``(0.4,1.2)``.
+    A bool field (BOOL_FIELDS) takes true/false/1/0/yes/no/on/off in any case.
 
     Raises ValueError naming ``key`` for a bool field given anything else.
     """
+    import ast
     import json
 
     if key in BOOL_FIELDS:
@@ -327,5 +341,8 @@ def parse_setting(key: str, text: str) -> object:
     try:
         value = json.loads(text)
     except json.JSONDecodeError:
-        return text
+        try:
+            value = ast.literal_eval(text.strip())
+        except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):
+            return text
     return tuple(value) if isinstance(value, list) else value

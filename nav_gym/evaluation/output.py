@@ -4,12 +4,14 @@ Layout of ``--out``::
 
     config.json      the settings of the evaluation, "complete" (false while episodes are missing),
                      "episodes_done"
-    episodes.csv     one row per finished episode (columns :data:`nav_gym.evaluation.episode.RECORD_KEYS`),
+    episodes.csv     one row per finished episode (columns :data:`nav_gym.evaluation.episode.RECORD_KEYS`, then
+                     the optional ones the evaluation has: :func:`nav_gym.evaluation.episode.record_keys`),
                      appended and flushed as each episode ends; sorted (scenario, episode) when complete
     summary.csv, summary.json    the summary rows of the episodes so far (a partial run has them too)
     plots/, videos/  written once every episode is done
 
-:meth:`EvaluationOutput.open` checks the folder up front (not a file, writable) and decides
+:meth:`EvaluationOutput.open` checks the folder up front (:func:`check_writable_folder`: not a file, writable;
+training checks its run directory with it too) and decides
 what its content means: nothing (a new evaluation), an evaluation with the same settings
 (resume: its finished episodes are kept and skipped), or anything else of ours (refused
 unless ``overwrite``, which removes only the files listed above). Every file but the
@@ -26,16 +28,18 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from nav_gym.evaluation.episode import RECORD_KEYS
+from nav_gym.evaluation.episode import OPTIONAL_RECORD_KEYS, RECORD_KEYS
 from nav_gym.reporting.result_files import jsonable, write_csv, write_json
 
-__all__ = ["OutputError", "EvaluationOutput", "OUTPUT_FILES", "read_records"]
+__all__ = ["OutputError", "EvaluationOutput", "OUTPUT_FILES", "read_records", "check_writable_folder"]
 
 OUTPUT_FILES = ("config.json", "episodes.csv", "summary.csv", "summary.json", "plots", "videos")
 """What an evaluation writes into its folder (and all that ``overwrite`` removes)."""
 
 _STATUS_KEYS = ("complete", "episodes_done")
-_BOOL_KEYS = ("success", "collision", "boundary_violation", "joint_limit_violation", "sim_unstable")
+_BOOL_KEYS = ("success", "collision", "boundary_violation", "joint_limit_violation", "sim_unstable",
+              "collision_obstacle", "collision_floor", "collision_self")
+_OPTIONAL_BOOL_KEYS = ("solvable",)  # "" where no certificate covers the episode
 _INT_KEYS = ("episode", "seed", "steps")
 _OPTIONAL_FLOAT_KEYS = ("time_to_goal", "rms_tracking_error")
 _FLOAT_KEYS = ("path_length", "min_clearance", "control_effort", "return", "final_distance")
@@ -43,6 +47,43 @@ _FLOAT_KEYS = ("path_length", "min_clearance", "control_effort", "return", "fina
 
 class OutputError(ValueError):
     """An output folder that cannot be used; the message is one line."""
+
+
+def check_writable_folder(folder: str | Path, option: str = "--out", keep: bool = False) -> Path:
+    """Returns ``Path(folder)`` once it is known to be a folder this process can write to (made, if missing, with
+    ``keep``).
+
+    The check every command makes of its output folder before any set-up: an empty path, a file,
+    or a folder that cannot be made or written (a read-only mount, ``/proc``, no permission) raises
+    OutputError, one line naming ``option``. Folders made only for the check are removed again
+    unless ``keep``, so a refused (or not yet started) command leaves nothing behind.
+    """
+    text = str(folder)
+    if not text.strip():
+        raise OutputError(f"{option} must name a folder, got an empty path {text!r}")
+    path = Path(folder)
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"{option} {text!r} is a file, not a folder: choose a folder")
+    missing = []
+    ancestor = path.absolute()
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        missing.append(ancestor)
+        ancestor = ancestor.parent
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / f".write-test-{os.getpid()}"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as error:
+        raise OutputError(f"cannot write to {option} {text!r} ({error.strerror or error}): choose a folder this "
+                          "user can write to") from None
+    finally:
+        for made in [] if keep else missing:  # the deepest first
+            try:
+                made.rmdir()
+            except OSError:
+                break
+    return path
 
 
 def _cell(value: Any) -> str:
@@ -63,6 +104,10 @@ def _parse(key: str, text: str) -> Any:
         if text not in ("True", "False"):
             raise ValueError(f"{key} must be True or False, got {text!r}")
         return text == "True"
+    if key in _OPTIONAL_BOOL_KEYS:
+        if text not in ("True", "False", ""):
+            raise ValueError(f"{key} must be True, False or empty, got {text!r}")
+        return None if text == "" else text == "True"
     if key in _INT_KEYS:
         return int(text)
     if key in _OPTIONAL_FLOAT_KEYS:
@@ -83,49 +128,54 @@ def read_records(path: Path) -> list[dict[str, Any]]:
         rows = list(csv.reader(handle))
     if not rows:
         return []
-    if tuple(rows[0]) != RECORD_KEYS:
+    columns = tuple(rows[0])
+    extra = columns[len(RECORD_KEYS):]
+    if columns[:len(RECORD_KEYS)] != RECORD_KEYS or extra != tuple(k for k in OPTIONAL_RECORD_KEYS if k in extra):
         raise OutputError(f"{path} has the columns {rows[0]}, not those of an evaluation")
     for number, row in enumerate(rows[1:], start=2):
-        if len(row) != len(RECORD_KEYS):
+        if len(row) != len(columns):
             if number == len(rows):
                 break  # an interrupted last write
-            raise OutputError(f"{path} line {number} has {len(row)} cells, expected {len(RECORD_KEYS)}")
+            raise OutputError(f"{path} line {number} has {len(row)} cells, expected {len(columns)}")
         try:
-            records.append({key: _parse(key, text) for key, text in zip(RECORD_KEYS, row)})
+            records.append({key: _parse(key, text) for key, text in zip(columns, row)})
         except ValueError as error:
             raise OutputError(f"{path} line {number}: {error}") from None
     return records
+
+
+def _columns_of(record: Mapping[str, Any]) -> tuple[str, ...]:
+    """Returns RECORD_KEYS and the optional keys ``record`` has, in their column order."""
+    return RECORD_KEYS + tuple(key for key in OPTIONAL_RECORD_KEYS if key in record)
 
 
 class EvaluationOutput:
     """One evaluation's output folder. Build it with :meth:`open`; then ``append`` each finished
     record and ``finish`` (or ``write_partial`` after an interruption)."""
 
-    def __init__(self, folder: Path, settings: dict[str, Any], done: list[dict[str, Any]]) -> None:
+    def __init__(self, folder: Path, settings: dict[str, Any], done: list[dict[str, Any]],
+                 columns: Sequence[str] | None = None) -> None:
         self.folder = folder
+        if columns is None:  # the keys of the records kept, else of the first one appended
+            columns = _columns_of(done[0]) if done else None
+        self.columns = None if columns is None else tuple(columns)
         self.settings = settings
         self.done = done
         self.written: set[Path] = set()
         self._csv = self.folder / "episodes.csv"
 
     @classmethod
-    def open(cls, folder: str | Path, settings: Mapping[str, Any], overwrite: bool = False) -> "EvaluationOutput":
-        """Returns the output of an evaluation with ``settings`` (JSON-able) in ``folder``, checked and ready.
+    def open(cls, folder: str | Path, settings: Mapping[str, Any], overwrite: bool = False,
+             columns: Sequence[str] | None = None) -> "EvaluationOutput":
+        """Returns the output of an evaluation with ``settings`` (JSON-able) in ``folder``, checked and ready;
+        its records have the keys ``columns`` (:func:`nav_gym.evaluation.episode.record_keys`; None: RECORD_KEYS and the
+        optional keys the first record has).
 
         Raises OutputError (one line) if ``folder`` is a file or not writable, or holds an earlier
         evaluation with other settings and ``overwrite`` is False.
         """
-        folder = Path(folder)
+        folder = check_writable_folder(folder, "--out", keep=True)
         settings = jsonable(dict(settings))
-        if folder.exists() and not folder.is_dir():
-            raise OutputError(f"--out {str(folder)!r} is a file, not a folder")
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-            probe = folder / f".write-test-{os.getpid()}"
-            probe.write_text("")
-            probe.unlink()
-        except OSError as error:
-            raise OutputError(f"cannot write to --out {str(folder)!r}: {error.strerror or error}") from None
         ours = [name for name in OUTPUT_FILES if (folder / name).exists()]
         done: list[dict[str, Any]] = []
         if ours and overwrite:
@@ -142,7 +192,7 @@ class EvaluationOutput:
                                   "--out, or pass --overwrite to replace it")
             if (folder / "episodes.csv").exists():
                 done = read_records(folder / "episodes.csv")
-        output = cls(folder, settings, done)
+        output = cls(folder, settings, done, columns)
         output._start()
         return output
 
@@ -171,9 +221,12 @@ class EvaluationOutput:
         The record is kept in memory first: an interrupt (Ctrl-C) that lands during the write still
         finds it when the partial output is rewritten from memory (:meth:`sort_records`).
         """
-        self.done.append({key: record[key] for key in RECORD_KEYS})
+        if self.columns is None:
+            self.columns = _columns_of(record)
+            self._rewrite_csv(self.done)
+        self.done.append({key: record[key] for key in self.columns})
         with self._csv.open("a", newline="", encoding="utf-8") as handle:
-            csv.writer(handle).writerow([_cell(record[key]) for key in RECORD_KEYS])
+            csv.writer(handle).writerow([_cell(record[key]) for key in self.columns])
             handle.flush()
             os.fsync(handle.fileno())
 
@@ -181,9 +234,9 @@ class EvaluationOutput:
         tmp = self._csv.with_name(f".episodes.csv.tmp-{os.getpid()}")
         with tmp.open("w", newline="", encoding="utf-8") as handle:
             writer = csv.writer(handle)
-            writer.writerow(RECORD_KEYS)
+            writer.writerow(self.columns or RECORD_KEYS)
             for record in records:
-                writer.writerow([_cell(record[key]) for key in RECORD_KEYS])
+                writer.writerow([_cell(record[key]) for key in self.columns])
         os.replace(tmp, self._csv)
         self.written.add(self._csv)
 
