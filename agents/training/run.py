@@ -118,12 +118,15 @@ def _validate(args: Train) -> None:
         value = getattr(args, name)
         if value < 0:
             raise CommandError(f"--{name.replace('_', '-')} must be >= 0, got {value}")
-    from nav_gym.evaluation.evaluator import DEFAULT_SEED
+    from agents.validation import VALIDATION_EPISODES, check_training_seed
 
-    highest = args.seed + 10_000 + max(args.eval_episodes, 1)
-    if args.seed < 0 or highest >= DEFAULT_SEED:
-        raise CommandError(f"--seed must be in [0, {DEFAULT_SEED - 10_000 - max(args.eval_episodes, 1) - 1}] so that "
-                           f"training never uses the evaluation seeds (>= {DEFAULT_SEED}), got {args.seed}")
+    try:
+        check_training_seed(args.seed, args.n_envs)
+    except ValueError as e:
+        raise CommandError(f"--{e}") from None
+    if args.eval_episodes > VALIDATION_EPISODES:
+        raise CommandError(f"--eval-episodes must be <= {VALIDATION_EPISODES} (the validation seeds), "
+                           f"got {args.eval_episodes}")
     if args.residual:
         from agents.rl.residual import validate_goal_gate_radius, validate_scale
 
@@ -194,12 +197,13 @@ def _train(args: Train, env_kwargs: dict[str, Any], hp: Any, saved_config: dict[
     """Builds or loads the model, then (only then) writes config.json and trains; returns the exit code."""
     import torch
 
-    from agents.rl import run_files as layout
-    from agents.training.checkpoints import AtomicCheckpointCallback, atomic_write_json, remove_temporaries, save_checkpoint
-    from agents.rl.loading import make_env_id
-    from agents.training.resume import load_newest, restore_buffer, run_config
-    from agents.training.sb3 import make_callbacks, make_model, make_training_venv, make_vec_normalize
-    from agents.training.signals import StopTrainingOnSignal, exit_code
+    from agents import run_dir as layout
+    from agents.checkpoints import AtomicCheckpointCallback, atomic_write_json, remove_temporaries, save_checkpoint
+    from agents.loading import make_env_id
+    from agents.resume import load_newest, restore_buffer, run_config
+    from agents.sb3 import make_callbacks, make_model, make_training_venv, make_vec_normalize
+    from agents.signals import StopTrainingOnSignal, exit_code
+    from agents.validation import VALIDATION_SEED, validation_seeds
     from stable_baselines3.common.callbacks import CallbackList
 
     torch.set_num_threads(args.torch_threads)
@@ -247,11 +251,11 @@ def _train(args: Train, env_kwargs: dict[str, Any], hp: Any, saved_config: dict[
         print(json.dumps(config, indent=2))
 
         if args.eval_freq > 0:
-            eval_env = make_training_venv(env_kwargs, 1, args.seed + 10_000, **learner)
+            eval_env = make_training_venv(env_kwargs, 1, VALIDATION_SEED, **learner)
             if normalize:
                 eval_env = make_vec_normalize(eval_env, False, hp.gamma, training=False)
                 eval_env.obs_rms = venv.obs_rms  # the training statistics, shared (VecNormalize does not sync them)
-        eval_seeds = [args.seed + 10_000 + i for i in range(args.eval_episodes)]
+        eval_seeds = validation_seeds(args.eval_episodes)
         callbacks = [make_callbacks(out_dir, eval_env, eval_freq=args.eval_freq, eval_seeds=eval_seeds,
                                     verbose=args.verbose)]
         if args.checkpoint_freq > 0:

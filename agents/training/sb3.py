@@ -179,15 +179,17 @@ class EpisodeMetricsCallback(BaseCallback):
 
 
 def make_callbacks(out_dir: str, eval_env: VecEnv | None, *, eval_freq: int, eval_seeds: Sequence[int],
-                   verbose: int = 1) -> CallbackList:
+                   verbose: int = 1, save_models: bool = True) -> CallbackList:
     """Returns the monitoring callbacks of a training run: episode metrics, and the learning curve (from
-    step 0) to ``out_dir/eval/curve.csv`` with the best model to ``out_dir/best``
-    (:class:`agents.training.periodic_evaluation.PeriodicEvaluation`; ``eval_freq`` in env steps, 0: off).
-    Checkpoints are :class:`agents.training.checkpoints.AtomicCheckpointCallback`'s (agents.training.run adds it).
+    step 0) to ``out_dir/eval/curve.csv`` with the best model to ``out_dir/best`` and the model of every point
+    to ``out_dir/eval/models`` (``save_models``)
+    (:class:`agents.periodic_evaluation.PeriodicEvaluation`; ``eval_freq`` in env steps, 0: off).
+    Checkpoints are :class:`agents.checkpoints.AtomicCheckpointCallback`'s (agents.training adds it).
     """
     callbacks: list[BaseCallback] = [EpisodeMetricsCallback()]
     if eval_env is not None and eval_freq > 0:
-        callbacks.append(PeriodicEvaluation(eval_env, eval_seeds, eval_freq, out_dir, verbose=verbose))
+        callbacks.append(PeriodicEvaluation(eval_env, eval_seeds, eval_freq, out_dir, verbose=verbose,
+                                            save_models=save_models))
     return CallbackList(callbacks)
 
 

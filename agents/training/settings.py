@@ -51,15 +51,17 @@ class Train:
     n_envs: int = 1
     """Parallel envs: SubprocVecEnv when > 1, DummyVecEnv when 1."""
     seed: int = 0
-    """Seed of the model and of the training envs (env i gets seed + i; the eval env seed + 10000); kept below
-    nav_gym.evaluation.evaluator.DEFAULT_SEED - 10001 so training never meets the evaluation suite's seeds."""
+    """Seed of the model and of the training envs (env i gets seed + i); kept below the validation seeds
+    (agents.validation.VALIDATION_SEED - n_envs), so training never meets the validation or held-out seeds."""
     out_dir: str | None = None
     """Run directory (default runs/<algo>_<residual|pure>_<scenario>_<robot>_seed<seed>; with --resume, the resumed run's)."""
     eval_freq: int = 10_000
-    """Evaluate at step 0 and every this many env steps on a separate env (curve in eval/curve.csv); keep the
-    best model, never worse than the step-0 policy (0: never)."""
-    eval_episodes: int = 20
-    """Episodes per periodic evaluation (the same seeds each time: seed + 10000 + i)."""
+    """Evaluate at step 0 and every this many env steps on a separate env (curve in eval/curve.csv, episodes in
+    eval/episodes.csv, the model of each point in eval/models/); keep the best model, never worse than the step-0
+    policy (0: never)."""
+    eval_episodes: int = 50
+    """Episodes per periodic evaluation: the first this many validation seeds (agents.validation: 50000 + i), the
+    same each time."""
     checkpoint_freq: int = 50_000
     """Save a checkpoint every this many env steps (0: never)."""
     actor_learning_rate_factor: float | None = None
