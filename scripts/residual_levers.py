@@ -22,6 +22,7 @@ import datetime
 import json
 import os
 import pickle
+import shlex
 import subprocess
 import sys
 import time
@@ -68,8 +69,8 @@ class Run:
     runs_dir: str = "runs/residual_levers"
     """Where the run directories go (models and buffers stay there, uncommitted)."""
     robot: str = "kuka_iiwa"
-    extra: tuple[str, ...] = ()
-    """Further train arguments for every run (e.g. --total-timesteps 100000)."""
+    extra: str = ""
+    """Further train arguments for every run, one string (e.g. --extra "--total-timesteps 100000")."""
     tag: str = ""
     """Suffix of the run names (to keep a variant of COMMON apart)."""
 
@@ -103,7 +104,7 @@ def _argv(args: Run, config: str, scenario: str, seed: int, run_dir: str) -> lis
     if os.path.isfile(os.path.join(REPO, run_dir, "config.json")):
         return ["train.py", "--resume", run_dir]
     return ["train.py", *COMMON, *CONFIGS[config], "--scenario", scenario, "--robot", args.robot, "--seed", str(seed),
-            "--out-dir", run_dir, *args.extra]
+            "--out-dir", run_dir, *shlex.split(args.extra)]
 
 
 def _norm_stats(norms: np.ndarray) -> dict[str, float]:
