@@ -83,6 +83,12 @@ class _OffPolicyHyperparameters:
     """Env steps until which only the critics learn (>= learning_starts; = learning_starts: no burn-in)."""
     normalize_reward: bool = False
     """VecNormalize's reward scaling: off, so the success bonus and penalties keep their scale."""
+    actor_l2_weight: float = 0.0
+    """Residual runs: weight w of mean(a_res^2) in the actor's loss (agents.regularised_actor; 0: SB3's loss)."""
+    actor_q_normalised: bool = False
+    """Residual runs: divide SB3's actor loss by mean |Q| of the batch (TD3+BC; then w = 1 / alpha, 0.4 for 2.5)."""
+    critic_layer_norm: bool = False
+    """LayerNorm after every hidden layer of the critics (agents.critics)."""
 
     off_policy: ClassVar[bool] = True
     """Replay-buffer learner: SB3's off-policy arguments apply, and a saved model loads without its buffer."""
@@ -180,7 +186,8 @@ class TD3Hyperparameters(_OffPolicyHyperparameters):
 
 
 PURE_RL_DEFAULTS: dict[str, Any] = {"learning_starts": 1000, "warmup_zero_fraction": 0.0, "critic_burn_in_until": 0,
-                                     "actor_learning_rate_factor": 1.0}
+                                     "actor_learning_rate_factor": 1.0, "actor_l2_weight": 0.0,
+                                     "actor_q_normalised": False}
 """Overrides of the residual defaults for pure RL (no reference to start from): SB3's uniform
 warm-up (the residual warm-up does not apply), no burn-in, and for SAC SB3's initial spread and
 entropy coefficient (``log_std_init=None``, ``ent_coef="auto"``)."""
@@ -274,6 +281,12 @@ def _common_off_policy_checks(hp: Any) -> None:
                          f"flat Box observation), got {hp.n_step_return}")
     _check_fraction("warmup_zero_fraction", hp.warmup_zero_fraction, low_open=False)
     _check_fraction("actor_learning_rate_factor", hp.actor_learning_rate_factor)
+    if isinstance(hp.actor_l2_weight, bool) or not isinstance(hp.actor_l2_weight, (int, float)) \
+            or not (0.0 <= hp.actor_l2_weight <= 100.0):
+        raise ValueError(f"actor_l2_weight must be a number in [0, 100], got {hp.actor_l2_weight!r}")
+    for name in ("actor_q_normalised", "critic_layer_norm"):
+        if not isinstance(getattr(hp, name), bool):
+            raise ValueError(f"{name} must be a bool, got {getattr(hp, name)!r}")
     if not (isinstance(hp.warmup_noise_std, (int, float)) and not isinstance(hp.warmup_noise_std, bool)
             and 0.0 <= hp.warmup_noise_std <= 1.0):
         raise ValueError(f"warmup_noise_std must be in [0, 1] (residual units), got {hp.warmup_noise_std!r}")

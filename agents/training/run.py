@@ -67,7 +67,7 @@ def _hyperparameters(args: Train) -> Any:
     overrides: dict[str, Any] = {}
     for name in ("learning_rate", "gamma", "batch_size", "net_arch", "learning_starts", "buffer_size",
                  "n_steps", "n_epochs", "her", "observation", "n_step_return", "critic_burn_in_until",
-                 "actor_learning_rate_factor"):
+                 "actor_learning_rate_factor", "actor_l2_weight", "actor_q_normalised", "critic_layer_norm"):
         value = getattr(args, name)
         if value is None:
             continue

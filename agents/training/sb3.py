@@ -22,7 +22,8 @@ from stable_baselines3.common.logger import HumanOutputFormat, Logger
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from torch import nn
 
-from agents.rl.hyperparameters import (ALGORITHMS, HYPERPARAMETERS, PURE_RL_DEFAULTS, Hyperparameters, PPOHyperparameters,
+from agents.critics import policy_class
+from agents.hyperparameters import (ALGORITHMS, HYPERPARAMETERS, PURE_RL_DEFAULTS, Hyperparameters, PPOHyperparameters,
                                     SACHyperparameters, TD3Hyperparameters, algorithm_class, pure_rl_hyperparameters)
 from agents.training.periodic_evaluation import PeriodicEvaluation
 
@@ -84,13 +85,14 @@ def make_model(algorithm: str, env: VecEnv, hyperparameters: Hyperparameters | N
                               replay_buffer_kwargs=dict(n_sampled_goal=hp.her_n_sampled_goal,
                                                         goal_selection_strategy=hp.her_goal_selection_strategy,
                                                         copy_info_dict=True))
-        policy = "MlpPolicy" if flat else "MultiInputPolicy"
+        policy = policy_class(algorithm, flat, hp.critic_layer_norm)
         model = cls(policy, **hp.algorithm_kwargs(env.action_space.shape[0]), **off_policy, **common)
         hp.initialise(model)
         if residual:
             model.configure_start(warmup_zero_fraction=hp.warmup_zero_fraction, warmup_noise_std=hp.warmup_noise_std,
                                   critic_burn_in_until=hp.critic_burn_in_until,
                                   actor_learning_rate_factor=hp.actor_learning_rate_factor, seed=seed)
+            model.configure_actor_loss(l2_weight=hp.actor_l2_weight, q_normalised=hp.actor_q_normalised)
     else:
         clip_range = _LinearSchedule(hp.clip_range) if hp.clip_range_linear else hp.clip_range
         policy_kwargs = dict(log_std_init=hp.log_std_init, ortho_init=False, activation_fn=nn.ReLU,

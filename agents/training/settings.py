@@ -66,6 +66,12 @@ class Train:
     """Save a checkpoint every this many env steps (0: never)."""
     actor_learning_rate_factor: float | None = None
     """SAC/TD3 residual runs: override the actor's learning rate as a fraction of --learning-rate."""
+    actor_l2_weight: float | None = None
+    """SAC/TD3 residual runs: override the weight of mean(a_res^2) in the actor loss (agents.regularised_actor)."""
+    actor_q_normalised: tyro.conf.DisallowNone[bool | None] = None
+    """SAC/TD3 residual runs: divide the actor's Q term by mean |Q| of the batch (TD3+BC's normalisation)."""
+    critic_layer_norm: tyro.conf.DisallowNone[bool | None] = None
+    """SAC/TD3: LayerNorm after every hidden layer of the critics (agents.critics)."""
     critic_burn_in_until: int | None = None
     """SAC/TD3: override the env step until which only the critic learns (actor and entropy coefficient frozen)."""
     observation: str | None = None
@@ -122,12 +128,13 @@ class Train:
 RUN_FIELDS = ("algo", "residual", "residual_scale", "goal_gate_radius", "scenario", "robot", "max_episode_steps",
               "env",
               "n_envs", "normalize", "her", "observation", "n_step_return", "critic_burn_in_until",
-              "actor_learning_rate_factor", "learning_rate",
+              "actor_learning_rate_factor", "actor_l2_weight", "actor_q_normalised", "critic_layer_norm",
+              "learning_rate",
               "gamma", "batch_size", "net_arch", "learning_starts", "buffer_size", "n_steps", "n_epochs")
 """Fields that define a run: on --resume they must equal the saved run's (or be left at their defaults)."""
 
 OFF_POLICY_ONLY = ("learning_starts", "buffer_size", "her", "observation", "n_step_return", "critic_burn_in_until",
-                    "actor_learning_rate_factor")
+                    "actor_learning_rate_factor", "actor_l2_weight", "actor_q_normalised", "critic_layer_norm")
 PPO_ONLY = ("n_steps", "n_epochs")
 """Hyperparameter overrides that apply to SAC and TD3 only, to PPO only."""
 
