@@ -70,10 +70,12 @@ class PeriodicEvaluation(BaseCallback):
         eval_freq: env steps between evaluations (> 0).
         run_dir: the run directory (``eval/curve.csv``, ``eval/episodes.csv`` and ``best/`` go there).
         save_models: keep the model of every point in ``eval/models/``.
+        env_steps_per_step: control steps per learner step (k of a set-point residual, else 1): ``eval_freq``
+            counts learner steps, the curve and the models' names env steps (learner steps x k).
     """
 
     def __init__(self, eval_env: VecEnv, seeds: Sequence[int], eval_freq: int, run_dir: str, verbose: int = 0,
-                 save_models: bool = False) -> None:
+                 save_models: bool = False, env_steps_per_step: int = 1) -> None:
         super().__init__(verbose)
         if eval_env.num_envs != 1:
             raise ValueError(f"eval_env must hold one env, got {eval_env.num_envs}")
@@ -82,13 +84,14 @@ class PeriodicEvaluation(BaseCallback):
         self.eval_freq = int(eval_freq)
         self.run_dir = run_dir
         self.save_models = bool(save_models)
+        self.env_steps_per_step = int(env_steps_per_step)
         self.curve_path = os.path.join(run_dir, "eval", "curve.csv")
         self.episodes_path = os.path.join(run_dir, "eval", "episodes.csv")
         self.best_dir = os.path.join(run_dir, "best")
         self.rows = read_curve(self.curve_path)
         self._drop_unfinished_episodes()
         self.best_score = max((score(r) for r in self.rows), default=None)
-        self._next = (int(self.rows[-1]["timesteps"]) + self.eval_freq) if self.rows else 0
+        self._next = (int(self.rows[-1]["timesteps"]) // self.env_steps_per_step + self.eval_freq) if self.rows else 0
 
     def _episode(self, seed: int) -> tuple[dict[str, Any], float, list[float]]:
         """Runs one deterministic episode; returns (its last info, its undiscounted return, |action| per step)."""
@@ -111,7 +114,7 @@ class PeriodicEvaluation(BaseCallback):
         finals = [(info, total) for info, total, _ in played]
         norms = np.concatenate([np.asarray(n, dtype=np.float64) for _, _, n in played])
         row = {
-            "timesteps": float(self.num_timesteps), "episodes": float(len(finals)),
+            "timesteps": float(self.env_steps), "episodes": float(len(finals)),
             "success_rate": float(np.mean([bool(i.get("is_success", False)) for i, _ in finals])),
             "collision_rate": float(np.mean([bool(i.get("collision", False)) for i, _ in finals])),
             "boundary_rate": float(np.mean([bool(i.get("boundary_violation", False)) for i, _ in finals])),
@@ -120,13 +123,13 @@ class PeriodicEvaluation(BaseCallback):
             "residual_norm_mean": float(norms.mean()), "residual_norm_p95": float(np.percentile(norms, 95)),
             "residual_norm_max": float(norms.max()),
         }
-        self._append_episodes([{"timesteps": int(self.num_timesteps), "seed": seed,
+        self._append_episodes([{"timesteps": self.env_steps, "seed": seed,
                                 "success": int(bool(info.get("is_success", False))),
                                 "collision": int(bool(info.get("collision", False))), "return": total,
                                 "final_distance": float(info.get("distance_to_goal", np.nan))}
                                for seed, (info, total) in zip(self.seeds, finals)])
         if self.save_models:
-            self._save_model(point_model_path(self.run_dir, self.num_timesteps))
+            self._save_model(point_model_path(self.run_dir, self.env_steps))
         self._append(row)
         if self.best_score is None or score(row) > self.best_score:
             self.best_score = score(row)
@@ -141,11 +144,16 @@ class PeriodicEvaluation(BaseCallback):
                 vec_normalize.save(tmp)
                 os.replace(tmp, os.path.join(self.best_dir, "vecnormalize.pkl"))
         if self.verbose:
-            print(f"eval at {self.num_timesteps} steps: success {row['success_rate']:.2f}, collisions "
+            print(f"eval at {self.env_steps} env steps: success {row['success_rate']:.2f}, collisions "
                   f"{row['collision_rate']:.2f}, return {row['mean_return']:.2f}", flush=True)
         for key in CURVE_FIELDS[2:]:
             self.logger.record(f"eval/{key}", row[key])
         return row
+
+    @property
+    def env_steps(self) -> int:
+        """Returns the env steps of the model now (learner steps x ``env_steps_per_step``)."""
+        return int(self.num_timesteps) * self.env_steps_per_step
 
     def _drop_unfinished_episodes(self) -> None:
         """Removes episode rows of a point whose curve row was never written (a run stopped in between)."""

@@ -67,7 +67,8 @@ def _hyperparameters(args: Train) -> Any:
     overrides: dict[str, Any] = {}
     for name in ("learning_rate", "gamma", "batch_size", "net_arch", "learning_starts", "buffer_size",
                  "n_steps", "n_epochs", "her", "observation", "n_step_return", "critic_burn_in_until",
-                 "actor_learning_rate_factor", "actor_l2_weight", "actor_q_normalised", "critic_layer_norm"):
+                 "actor_learning_rate_factor", "actor_l2_weight", "actor_q_normalised", "critic_layer_norm",
+                 "warmup_noise_std", "log_std_init"):
         value = getattr(args, name)
         if value is None:
             continue
@@ -139,6 +140,44 @@ def _validate(args: Train) -> None:
         except ValueError:
             raise CommandError(f"--goal-gate-radius must be a finite number >= 0 (m), got {args.goal_gate_radius}") \
                 from None
+        residual_settings(args)
+        if (args.stall_gate or args.residual_family != "velocity") and args.her:
+            raise CommandError("--her does not apply with --stall-gate or --residual-family setpoint (a relabelled goal "
+                               "would not match the stored gate or the summed rewards)")
+    elif args.actor_l2_weight or args.actor_q_normalised or args.stall_gate or args.residual_family != "velocity":
+        raise CommandError("--actor-l2-weight, --actor-q-normalised, --stall-gate and --residual-family apply to "
+                           "residual runs only")
+
+
+def residual_settings(args: Train) -> Any:
+    """Returns the run's :class:`agents.residual_family.ResidualSettings` (CommandError naming a bad option)."""
+    from agents.residual_family import RESIDUAL_FAMILIES, ResidualSettings
+    from agents.setpoint import SetpointSettings
+    from agents.stall_gate import StallGateSettings
+
+    if args.residual_family not in RESIDUAL_FAMILIES:
+        raise CommandError(f"--residual-family must be one of {list(RESIDUAL_FAMILIES)}, got {args.residual_family!r}")
+    try:
+        stall = StallGateSettings(window=args.stall_window, min_progress=args.stall_min_progress) \
+            if args.stall_gate else None
+        setpoint = SetpointSettings(radius=args.setpoint_radius, max_offset=args.setpoint_max_offset,
+                                    hold=args.setpoint_hold) if args.residual_family == "setpoint" else None
+        return ResidualSettings(family=args.residual_family, scale=args.residual_scale,
+                                goal_gate_radius=args.goal_gate_radius, stall_gate=stall, setpoint=setpoint)
+    except ValueError as e:
+        raise CommandError(f"--{args.residual_family} residual: {e}") from None
+
+
+def learner_hyperparameters(hp: Any, steps_per_decision: int) -> Any:
+    """Returns the hyperparameters in the learner's steps: for a family with decisions of k control steps the env-step
+    counts (learning_starts, critic_burn_in_until, buffer_size, train_freq) are divided by k (rounded up; train_freq
+    rounded, >= 1) and gamma becomes gamma^k (the semi-MDP's discount); unchanged for k = 1."""
+    k = int(steps_per_decision)
+    if k == 1 or not getattr(hp, "off_policy", False):
+        return hp
+    return dataclasses.replace(hp, gamma=hp.gamma ** k, learning_starts=-(-hp.learning_starts // k),
+                               critic_burn_in_until=-(-hp.critic_burn_in_until // k),
+                               buffer_size=-(-hp.buffer_size // k), train_freq=max(1, round(hp.train_freq / k)))
 
 
 # ---------------------------------------------------------------------------------------------- main
@@ -212,8 +251,14 @@ def _train(args: Train, env_kwargs: dict[str, Any], hp: Any, saved_config: dict[
     out_dir = args.out_dir
     resuming = saved_config is not None
     tensorboard_log = os.path.join(out_dir, layout.TENSORBOARD) if args.tensorboard else None
+    settings = residual_settings(args) if args.residual else None
+    k = settings.steps_per_decision if settings is not None else 1
+    learner_hp = learner_hyperparameters(hp, k)
     learner = dict(residual=args.residual, scale=args.residual_scale, observation=observation,
                    goal_gate_radius=args.goal_gate_radius)
+    if settings is not None:
+        learner.update(family=settings.family, stall_gate=settings.stall_gate, setpoint=settings.setpoint,
+                       gamma=hp.gamma)
     venv = make_training_venv(env_kwargs, args.n_envs, args.seed, **learner)
     eval_env = None
     resumed_from = None
@@ -223,19 +268,22 @@ def _train(args: Train, env_kwargs: dict[str, Any], hp: Any, saved_config: dict[
                                              normalize=normalize,
                                              normalize_reward=hp.normalize_reward, tensorboard_log=tensorboard_log,
                                              verbose=args.verbose)
-            restore_buffer(model, files, max(getattr(hp, "learning_starts", 0), getattr(hp, "batch_size", 0)))
+            restore_buffer(model, files, max(getattr(learner_hp, "learning_starts", 0),
+                                             getattr(learner_hp, "batch_size", 0)))
             resumed_from = files.model
             print(f"resuming {files.model} at {model.num_timesteps} steps")
         else:
             if resuming:
                 print("the run stopped before its first checkpoint: starting it again from step 0 with its settings")
             if normalize:
-                venv = make_vec_normalize(venv, hp.normalize_reward, hp.gamma)
-            model = make_model(args.algo, venv, hp, residual=args.residual, seed=args.seed,
+                venv = make_vec_normalize(venv, hp.normalize_reward, learner_hp.gamma)
+            model = make_model(args.algo, venv, learner_hp, residual=args.residual, seed=args.seed,
                                tensorboard_log=tensorboard_log, verbose=args.verbose)
         if getattr(model, "replay_buffer", None) is not None:
-            hp = dataclasses.replace(hp, buffer_size=int(model.buffer_size))
-        remaining = args.total_timesteps - model.num_timesteps
+            learner_hp = dataclasses.replace(learner_hp, buffer_size=int(model.buffer_size))
+            if k == 1:
+                hp = learner_hp
+        remaining = -(-args.total_timesteps // k) - model.num_timesteps
         if remaining <= 0:
             print(f"the run is at {model.num_timesteps} >= --total-timesteps {args.total_timesteps} steps: "
                   "nothing to train (give a larger --total-timesteps to continue it)")
@@ -246,21 +294,23 @@ def _train(args: Train, env_kwargs: dict[str, Any], hp: Any, saved_config: dict[
         remove_temporaries(out_dir)
         config = run_config(args, env_kwargs, hp, saved_config, resumed_from, same_run, make_env_id())
         config.update(normalize=normalize, observation=observation,
-                      goal_gate_radius=args.goal_gate_radius if args.residual else 0.0)
+                      goal_gate_radius=args.goal_gate_radius if args.residual else 0.0,
+                      residual_family=settings.to_config() if settings is not None else None,
+                      steps_per_decision=k, learner_hyperparameters=dataclasses.asdict(learner_hp))
         atomic_write_json(os.path.join(out_dir, layout.CONFIG_NAME), config)
         print(json.dumps(config, indent=2))
 
         if args.eval_freq > 0:
             eval_env = make_training_venv(env_kwargs, 1, VALIDATION_SEED, **learner)
             if normalize:
-                eval_env = make_vec_normalize(eval_env, False, hp.gamma, training=False)
+                eval_env = make_vec_normalize(eval_env, False, learner_hp.gamma, training=False)
                 eval_env.obs_rms = venv.obs_rms  # the training statistics, shared (VecNormalize does not sync them)
         eval_seeds = validation_seeds(args.eval_episodes)
-        callbacks = [make_callbacks(out_dir, eval_env, eval_freq=args.eval_freq, eval_seeds=eval_seeds,
-                                    verbose=args.verbose)]
+        callbacks = [make_callbacks(out_dir, eval_env, eval_freq=max(args.eval_freq // k, 1), eval_seeds=eval_seeds,
+                                    verbose=args.verbose, env_steps_per_step=k)]
         if args.checkpoint_freq > 0:
             callbacks.append(AtomicCheckpointCallback(
-                out_dir, max(args.checkpoint_freq // args.n_envs, 1), shield=signals, verbose=args.verbose,
+                out_dir, max(args.checkpoint_freq // (args.n_envs * k), 1), shield=signals, verbose=args.verbose,
                 save_replay_buffer=args.save_replay_buffer and args.checkpoint_replay_buffer))
         callbacks.append(StopTrainingOnSignal(signals))
         try:

@@ -181,7 +181,7 @@ class EpisodeMetricsCallback(BaseCallback):
 
 
 def make_callbacks(out_dir: str, eval_env: VecEnv | None, *, eval_freq: int, eval_seeds: Sequence[int],
-                   verbose: int = 1, save_models: bool = True) -> CallbackList:
+                   verbose: int = 1, save_models: bool = True, env_steps_per_step: int = 1) -> CallbackList:
     """Returns the monitoring callbacks of a training run: episode metrics, and the learning curve (from
     step 0) to ``out_dir/eval/curve.csv`` with the best model to ``out_dir/best`` and the model of every point
     to ``out_dir/eval/models`` (``save_models``)
@@ -191,31 +191,37 @@ def make_callbacks(out_dir: str, eval_env: VecEnv | None, *, eval_freq: int, eva
     callbacks: list[BaseCallback] = [EpisodeMetricsCallback()]
     if eval_env is not None and eval_freq > 0:
         callbacks.append(PeriodicEvaluation(eval_env, eval_seeds, eval_freq, out_dir, verbose=verbose,
-                                            save_models=save_models))
+                                            save_models=save_models, env_steps_per_step=env_steps_per_step))
     return CallbackList(callbacks)
 
 
 def learner_env(env: gym.Env, *, residual: bool, scale: float, observation: str,
-                goal_gate_radius: float | None = None) -> gym.Env:
+                goal_gate_radius: float | None = None, family: str = "velocity", stall_gate: Any = None,
+                setpoint: Any = None, gamma: float = 0.99) -> gym.Env:
     """Returns ``env`` as the learner sees it: residual-wrapped (residual runs), then flat (``observation="flat"``).
 
+    ``family`` is the residual's (:data:`agents.residual_family.RESIDUAL_FAMILIES`): ``velocity``, the joint
+    velocity residual of :class:`agents.residual.ResidualActionWrapper` (``scale``, ``goal_gate_radius``,
+    optional ``stall_gate`` settings), or ``setpoint``, the goal offset of
+    :class:`agents.setpoint.SetpointResidualWrapper` (``setpoint`` settings; rewards summed with ``gamma``).
     A module-level function, so ``functools.partial(learner_env, ...)`` can be the ``wrapper_class``
     of ``make_vec_env`` in subprocess workers.
     """
-    from agents.rl.observation import FlatObservation
-    from agents.rl.residual import DEFAULT_GOAL_GATE_RADIUS, ResidualActionWrapper
+    from agents.observation import FlatObservation
+    from agents.residual_family import wrap_residual
 
     if residual:
-        env = ResidualActionWrapper(env, scale=scale, goal_gate_radius=DEFAULT_GOAL_GATE_RADIUS
-                                    if goal_gate_radius is None else goal_gate_radius)
+        env = wrap_residual(env, family=family, scale=scale, goal_gate_radius=goal_gate_radius,
+                            stall_gate=stall_gate, setpoint=setpoint, gamma=gamma)
     return FlatObservation(env) if observation == "flat" else env
 
 
 def make_training_venv(env_kwargs: dict, n_envs: int, seed: int, *, residual: bool, scale: float, observation: str,
-                       goal_gate_radius: float) -> VecEnv:
+                       goal_gate_radius: float, **family: Any) -> VecEnv:
     """Returns a VecEnv of ``n_envs`` monitored envs (env i seeded ``seed + i``) as the learner sees them
-    (:func:`learner_env`): a SubprocVecEnv when ``n_envs > 1``, whose workers ignore SIGINT/SIGTERM
-    (the main process stops training and saves, :mod:`agents.training.signals`), else a DummyVecEnv."""
+    (:func:`learner_env`; ``family``: its residual-family arguments): a SubprocVecEnv when ``n_envs > 1``, whose
+    workers ignore SIGINT/SIGTERM (the main process stops training and saves, :mod:`agents.signals`), else a
+    DummyVecEnv."""
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
@@ -225,7 +231,7 @@ def make_training_venv(env_kwargs: dict, n_envs: int, seed: int, *, residual: bo
     return make_vec_env(make_env_id(), n_envs=n_envs, seed=seed, env_kwargs=env_kwargs,
                         vec_env_cls=SubprocVecEnv if in_workers else DummyVecEnv, wrapper_class=_worker_env,
                         wrapper_kwargs={"residual": residual, "scale": scale, "observation": observation,
-                                        "goal_gate_radius": goal_gate_radius, "in_worker": in_workers})
+                                        "goal_gate_radius": goal_gate_radius, "in_worker": in_workers, **family})
 
 
 def _worker_env(env: gym.Env, *, in_worker: bool, **learner: Any) -> gym.Env:

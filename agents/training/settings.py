@@ -37,7 +37,23 @@ class Train:
     """Scale of the residual (> 0): at most this fraction of the action range is added to a_ref."""
     goal_gate_radius: float = DEFAULT_GOAL_GATE_RADIUS
     """Residual runs: the residual fades out linearly within this distance (m) of the goal, so the goal stays an
-    equilibrium (0: no gate; agents/rl/residual.py)."""
+    equilibrium (0: no gate; agents/residual.py)."""
+    residual_family: str = "velocity"
+    """Residual runs: what the learned action changes (agents.residual_family): velocity (a joint-velocity residual
+    on a_ref) or setpoint (an offset of the goal given to the reference, held for --setpoint-hold steps)."""
+    stall_gate: bool = False
+    """velocity residual: the residual acts only once the reference has stalled (agents.stall_gate)."""
+    stall_window: int = 25
+    """Stall gate: W, the control steps over which progress is measured."""
+    stall_min_progress: float = 0.01
+    """Stall gate: epsilon (m), the progress over W steps at or below which the reference has stalled."""
+    setpoint_radius: float = 0.3
+    """setpoint residual: r (m), the offset fades out linearly within r of the goal."""
+    setpoint_max_offset: float = 0.2
+    """setpoint residual: delta_max (m) < r, the largest offset of the goal."""
+    setpoint_hold: int = 5
+    """setpoint residual: k, control steps each offset is held (the learner counts decisions; its step counts and
+    gamma are converted: agents/training.py)."""
     scenario: str = EnvConfig.scenario
     """Scenario of the environment (nav_gym.envs.config.SCENARIOS)."""
     robot: str = EnvConfig.robot
@@ -72,6 +88,10 @@ class Train:
     """SAC/TD3 residual runs: divide the actor's Q term by mean |Q| of the batch (TD3+BC's normalisation)."""
     critic_layer_norm: tyro.conf.DisallowNone[bool | None] = None
     """SAC/TD3: LayerNorm after every hidden layer of the critics (agents.critics)."""
+    warmup_noise_std: float | None = None
+    """SAC/TD3 residual runs: override the std of the Gaussian warm-up residual (residual units)."""
+    log_std_init: float | None = None
+    """SAC/PPO: override the initial log std of the policy's Gaussian."""
     critic_burn_in_until: int | None = None
     """SAC/TD3: override the env step until which only the critic learns (actor and entropy coefficient frozen)."""
     observation: str | None = None
@@ -125,7 +145,9 @@ class Train:
         return run(self, process)
 
 
-RUN_FIELDS = ("algo", "residual", "residual_scale", "goal_gate_radius", "scenario", "robot", "max_episode_steps",
+RUN_FIELDS = ("algo", "residual", "residual_scale", "goal_gate_radius", "residual_family", "stall_gate", "stall_window",
+              "stall_min_progress", "setpoint_radius", "setpoint_max_offset", "setpoint_hold", "warmup_noise_std",
+              "log_std_init", "scenario", "robot", "max_episode_steps",
               "env",
               "n_envs", "normalize", "her", "observation", "n_step_return", "critic_burn_in_until",
               "actor_learning_rate_factor", "actor_l2_weight", "actor_q_normalised", "critic_layer_norm",
@@ -134,7 +156,8 @@ RUN_FIELDS = ("algo", "residual", "residual_scale", "goal_gate_radius", "scenari
 """Fields that define a run: on --resume they must equal the saved run's (or be left at their defaults)."""
 
 OFF_POLICY_ONLY = ("learning_starts", "buffer_size", "her", "observation", "n_step_return", "critic_burn_in_until",
-                    "actor_learning_rate_factor", "actor_l2_weight", "actor_q_normalised", "critic_layer_norm")
+                    "actor_learning_rate_factor", "actor_l2_weight", "actor_q_normalised", "critic_layer_norm",
+                    "warmup_noise_std")
 PPO_ONLY = ("n_steps", "n_epochs")
 """Hyperparameter overrides that apply to SAC and TD3 only, to PPO only."""
 
