@@ -1,9 +1,10 @@
-"""``nav-gym``: the command line, one entry point with four subcommands (tyro).
+"""``nav-gym``: the command line, one entry point with five subcommands (tyro).
 
-* ``nav-gym evaluate``: a policy on a fixed suite of seeded episodes (:class:`nav_gym.cli.evaluate.Evaluate`);
-* ``nav-gym train``: a residual or pure RL policy (:class:`agents.training.settings.Train`; ``python train.py`` is the same);
-* ``nav-gym compare``: the comparison study on Ray (:class:`agents.study.compare.Compare`);
-* ``nav-gym bench``: throughput of the environment (:class:`nav_gym.cli.bench.Bench`).
+* ``nav-gym evaluate``: a policy on a fixed suite of seeded episodes (:class:`nav_gym.cli.Evaluate`);
+* ``nav-gym train``: a residual or pure RL policy (:class:`agents.train_args.Train`; ``python train.py`` is the same);
+* ``nav-gym select``: a run's shipped model on the validation seeds (:class:`agents.selection.Select`);
+* ``nav-gym compare``: the comparison study on Ray (:class:`agents.study_cli.Compare`);
+* ``nav-gym bench``: throughput of the environment (:class:`nav_gym.bench.Bench`).
 
 ``nav-gym <command> --help`` lists a command's options. Environment settings are ``--env KEY=VALUE``
 (repeatable) in every command; booleans are ``--flag`` / ``--no-flag``. A bad argument prints one
@@ -25,12 +26,14 @@ __all__ = ["commands", "main"]
 
 def commands() -> dict[str, type]:
     """Returns every ``nav-gym`` command by name, in the order ``nav-gym --help`` lists them."""
-    from agents.study.compare import Compare
-    from agents.training.settings import Train
+    from agents.selection import Select
+    from agents.study_cli import Compare
+    from agents.train_args import Train
     from nav_gym import cli
 
     env_commands = cli.commands()
-    return {"evaluate": env_commands["evaluate"], "train": Train, "compare": Compare, "bench": env_commands["bench"]}
+    return {"evaluate": env_commands["evaluate"], "train": Train, "select": Select, "compare": Compare,
+            "bench": env_commands["bench"]}
 
 
 def main(argv: Sequence[str] | None = None, process: bool | None = None) -> int:

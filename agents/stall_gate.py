@@ -40,8 +40,9 @@ PROGRESS_SCALE = 0.1
 class StallGateSettings:
     """W (control steps) and epsilon (m) of the stall test; validated here."""
 
-    window: int = 25
-    """W: control steps over which progress is measured (25 = 1 s at the env's 25 Hz)."""
+    window: int = 50
+    """W: control steps over which progress is measured (50 = 2 s at the env's 25 Hz; at 25 the gate opened in 12 of
+    the reference's 13 cluttered validation successes, at 50 in 8, and in 0 of 42 sparse ones: docs/residual-levers.md)."""
     min_progress: float = 0.01
     """epsilon (m): the reference has stalled when d fell by at most this much over the window."""
 

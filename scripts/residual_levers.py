@@ -34,6 +34,7 @@ import tyro
 REPO = Path(__file__).resolve().parents[1]
 
 COMMON = ["--total-timesteps", "50000", "--eval-freq", "10000", "--eval-episodes", "50", "--checkpoint-freq", "0",
+          "--select-episodes", "0",
           "--no-progress-bar", "--no-tensorboard", "--verbose", "0"]
 """Arguments of every screening run (its configuration's come after them and win)."""
 

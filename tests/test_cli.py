@@ -15,7 +15,7 @@ from agents import cli
 from nav_gym import cli as env_cli
 
 REPO = Path(__file__).resolve().parents[1]
-COMMANDS = ("evaluate", "train", "compare", "bench")
+COMMANDS = ("evaluate", "train", "select", "compare", "bench")
 
 
 def _run(*argv: str) -> subprocess.CompletedProcess:

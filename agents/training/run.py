@@ -115,6 +115,11 @@ def _validate(args: Train) -> None:
         value = getattr(args, name)
         if value <= 0:
             raise CommandError(f"--{name.replace('_', '-')} must be > 0, got {value}")
+    from agents.validation import VALIDATION_EPISODES
+
+    if not 0 <= args.select_episodes <= VALIDATION_EPISODES:
+        raise CommandError(f"--select-episodes must be in [0, {VALIDATION_EPISODES}] (the validation seeds), got "
+                           f"{args.select_episodes}")
     for name in ("eval_freq", "checkpoint_freq"):
         value = getattr(args, name)
         if value < 0:
@@ -331,6 +336,11 @@ def _train(args: Train, env_kwargs: dict[str, Any], hp: Any, saved_config: dict[
         with signals.deferred():
             files = save_checkpoint(model, out_dir, final=True, save_replay_buffer=args.save_replay_buffer)
         print(f"done: {model.num_timesteps} steps; saved {files.model}")
+        if args.select_episodes > 0 and args.eval_freq > 0:
+            from agents.selection import select_run
+
+            venv.close()
+            select_run(out_dir, args.select_episodes)
         return 0
     finally:
         for env in (venv, eval_env):

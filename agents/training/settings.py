@@ -43,7 +43,7 @@ class Train:
     on a_ref) or setpoint (an offset of the goal given to the reference, held for --setpoint-hold steps)."""
     stall_gate: bool = False
     """velocity residual: the residual acts only once the reference has stalled (agents.stall_gate)."""
-    stall_window: int = 25
+    stall_window: int = 50
     """Stall gate: W, the control steps over which progress is measured."""
     stall_min_progress: float = 0.01
     """Stall gate: epsilon (m), the progress over W steps at or below which the reference has stalled."""
@@ -78,6 +78,11 @@ class Train:
     eval_episodes: int = 50
     """Episodes per periodic evaluation: the first this many validation seeds (agents.validation: 50000 + i), the
     same each time."""
+    select_episodes: int = 200
+    """After training, choose the shipped model on this many validation episodes (agents.selection: the candidate
+    that beats the step-0 model, the reference, by a one-sided exact McNemar test, else the reference; needs
+    --eval-freq > 0, whose points are the candidates); written to selection.json, which nav-gym evaluate --policy
+    <run dir> follows (0: no selection, the run directory means model.zip)."""
     checkpoint_freq: int = 50_000
     """Save a checkpoint every this many env steps (0: never)."""
     actor_learning_rate_factor: float | None = None
