@@ -4,8 +4,11 @@
 validation seeds, :mod:`agents.validation`) at env step 0 (before any training: for a residual
 agent, the reference itself) and then every ``eval_freq`` env steps. Each evaluation is appended
 to ``<run>/eval/curve.csv`` at once (one row: env steps, success, collision and boundary rates,
-mean return and final distance, and the norm of the model's own action |a_res| over every step of
-the evaluation: its mean, 95th percentile and maximum), and its episodes, one row each, to
+mean return and final distance, the norm of the model's own action |a_res| over every step of
+the evaluation: its mean, 95th percentile and maximum, and for SAC/TD3 the critic's calibration on
+these episodes: the Pearson correlation and the mean difference of min_j Q_j(s_t, a_t) with the
+Monte-Carlo discounted return from s_t, with the learner's gamma and no bootstrap at a time limit),
+and its episodes, one row each, to
 ``<run>/eval/episodes.csv`` (env steps, seed, success, collision, return, final distance), so
 that two points or two runs can be compared episode by episode. With ``save_models`` the model of
 every point is kept as ``<run>/eval/models/model_<N>_steps.zip`` (the candidates of
@@ -32,7 +35,8 @@ __all__ = ["PeriodicEvaluation", "CURVE_FIELDS", "EPISODE_FIELDS", "read_curve",
            "MODELS", "point_model_path"]
 
 CURVE_FIELDS = ("timesteps", "episodes", "success_rate", "collision_rate", "boundary_rate", "mean_return",
-                "mean_final_distance", "residual_norm_mean", "residual_norm_p95", "residual_norm_max")
+                "mean_final_distance", "residual_norm_mean", "residual_norm_p95", "residual_norm_max", "critic_mc_corr",
+                "critic_mc_bias")
 EPISODE_FIELDS = ("timesteps", "seed", "success", "collision", "return", "final_distance")
 MODELS = "models"
 """Folder (inside ``<run>/eval``) of the model of every curve point."""
@@ -94,23 +98,55 @@ class PeriodicEvaluation(BaseCallback):
         self._next = (int(self.rows[-1]["timesteps"]) // self.env_steps_per_step + self.eval_freq) if self.rows else 0
 
     def _episode(self, seed: int) -> tuple[dict[str, Any], float, list[float]]:
-        """Runs one deterministic episode; returns (its last info, its undiscounted return, |action| per step)."""
+        """Runs one deterministic episode; returns (its last info, its undiscounted return, |action| per step) and
+        keeps its critic samples (:meth:`_critic_samples`)."""
         self.eval_env.seed(seed)
         obs = self.eval_env.reset()
         total = 0.0
         norms: list[float] = []
+        observations, actions, rewards = [], [], []
         while True:
             action, _ = self.model.predict(obs, deterministic=True)
             norms.append(float(np.linalg.norm(action[0])))
+            observations.append(obs)
+            actions.append(action)
             obs, reward, done, infos = self.eval_env.step(action)
             total += float(reward[0])
+            rewards.append(float(reward[0]))
             if done[0]:
+                self._critic_samples(observations, actions, rewards)
                 return infos[0], total, norms
+
+    def _critic_samples(self, observations: list[Any], actions: list[np.ndarray], rewards: list[float]) -> None:
+        """Keeps (Q(s_t, a_t), Monte-Carlo return from t) of an episode, for SAC/TD3 on a flat observation."""
+        critic = getattr(self.model, "critic", None)
+        if critic is None or not isinstance(observations[0], np.ndarray):
+            return
+        import torch as th
+
+        gamma = float(self.model.gamma)
+        returns = np.zeros(len(rewards))
+        running = 0.0
+        for t in range(len(rewards) - 1, -1, -1):
+            running = rewards[t] + gamma * running
+            returns[t] = running
+        with th.no_grad():
+            obs = th.as_tensor(np.concatenate(observations), dtype=th.float32)
+            act = th.as_tensor(np.concatenate(actions), dtype=th.float32)
+            q = th.cat(critic(obs, act), dim=1).min(dim=1)[0].numpy()
+        self._q.append(q)
+        self._mc.append(returns)
 
     def record_curve_point(self) -> dict[str, float]:
         """Plays the evaluation episodes now, appends their row to the curve (and their rows to the episodes)
         and saves the model if it is the best so far; returns the row."""
+        self._q, self._mc = [], []
         played = [self._episode(seed) for seed in self.seeds]
+        corr = bias = float("nan")
+        if self._q:
+            q, mc = np.concatenate(self._q), np.concatenate(self._mc)
+            bias = float(np.mean(q - mc))
+            corr = float(np.corrcoef(q, mc)[0, 1]) if np.std(q) > 0 and np.std(mc) > 0 else float("nan")
         finals = [(info, total) for info, total, _ in played]
         norms = np.concatenate([np.asarray(n, dtype=np.float64) for _, _, n in played])
         row = {
@@ -121,7 +157,7 @@ class PeriodicEvaluation(BaseCallback):
             "mean_return": float(np.mean([r for _, r in finals])),
             "mean_final_distance": float(np.mean([float(i.get("distance_to_goal", np.nan)) for i, _ in finals])),
             "residual_norm_mean": float(norms.mean()), "residual_norm_p95": float(np.percentile(norms, 95)),
-            "residual_norm_max": float(norms.max()),
+            "residual_norm_max": float(norms.max()), "critic_mc_corr": corr, "critic_mc_bias": bias,
         }
         self._append_episodes([{"timesteps": self.env_steps, "seed": seed,
                                 "success": int(bool(info.get("is_success", False))),
