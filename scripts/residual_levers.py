@@ -50,8 +50,10 @@ CONFIGS: dict[str, list[str]] = {
     "td3bc_slow_ln_stall": ["--actor-l2-weight", "0.4", "--actor-q-normalised", "--actor-learning-rate-factor",
                             "0.02", "--critic-layer-norm", "--stall-gate"],
     "stall": ["--stall-gate"],
-    "setpoint": ["--residual-family", "setpoint"],
-    "setpoint_l2_ln": ["--residual-family", "setpoint", "--actor-l2-weight", "1.0", "--critic-layer-norm"],
+    "stall_l2": ["--stall-gate", "--actor-l2-weight", "0.1"],
+    "setpoint": ["--residual-family", "setpoint", "--warmup-noise-std", "0.5", "--log-std-init", "-0.7"],
+    "setpoint_ln": ["--residual-family", "setpoint", "--warmup-noise-std", "0.5", "--log-std-init", "-0.7",
+                    "--critic-layer-norm"],
 }
 """Named screening configurations: train arguments on top of :data:`COMMON`."""
 
