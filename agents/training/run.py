@@ -297,6 +297,9 @@ def _train(args: Train, env_kwargs: dict[str, Any], hp: Any, saved_config: dict[
         # The resume has succeeded: from here on the run directory changes.
         os.makedirs(out_dir, exist_ok=True)
         remove_temporaries(out_dir)
+        stale = os.path.join(out_dir, layout.SELECTION_NAME)
+        if os.path.isfile(stale):  # the run goes on: its models change, and the selection is made again at the end
+            os.remove(stale)
         config = run_config(args, env_kwargs, hp, saved_config, resumed_from, same_run, make_env_id())
         config.update(normalize=normalize, observation=observation,
                       goal_gate_radius=args.goal_gate_radius if args.residual else 0.0,
