@@ -11,7 +11,7 @@ the next k control steps (g is recomputed from each step's d; delta is held). Th
 guidance of reactive planners (Meijer et al. 2024, escaping local minima) and learned waypoints over a
 model-based controller (Bansal et al. 2019). What it keeps by construction:
 
-* a = 0 gives x_sub = x*: the reference exactly, step by step (tests/test_setpoint.py, episode by episode);
+* a = 0 gives x_sub = x*: the reference exactly, step by step (tests/test_residual_families.py, episode by episode);
 * x* stays the only fixed point: a reference that settles at its goal x_sub would need d = g(d)|delta|,
   but g(d)|delta| <= (d / r) delta_max < d for d < r and <= delta_max < r <= d otherwise;
 * the reference's sensor-based obstacle avoidance stays active: the offset only moves the attractor.
