@@ -1,8 +1,8 @@
 """``nav-gym``: the command line, one entry point with five subcommands (tyro).
 
 * ``nav-gym evaluate``: a policy on a fixed suite of seeded episodes (:class:`nav_gym.cli.Evaluate`);
-* ``nav-gym train``: a residual or pure RL policy (:class:`agents.train_args.Train`; ``python train.py`` is the same);
-* ``nav-gym select``: a run's shipped model on the validation seeds (:class:`agents.selection.Select`);
+* ``nav-gym train``: a residual or pure RL policy (:class:`agents.training.settings.Train`; ``python train.py`` is the same);
+* ``nav-gym select``: a run's shipped model on the validation seeds (:class:`agents.training.selection.Select`);
 * ``nav-gym compare``: the comparison study on Ray (:class:`agents.study_cli.Compare`);
 * ``nav-gym bench``: throughput of the environment (:class:`nav_gym.bench.Bench`).
 
@@ -26,9 +26,9 @@ __all__ = ["commands", "main"]
 
 def commands() -> dict[str, type]:
     """Returns every ``nav-gym`` command by name, in the order ``nav-gym --help`` lists them."""
-    from agents.selection import Select
+    from agents.training.selection import Select
     from agents.study_cli import Compare
-    from agents.train_args import Train
+    from agents.training.settings import Train
     from nav_gym import cli
 
     env_commands = cli.commands()

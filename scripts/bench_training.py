@@ -1,7 +1,7 @@
 """Measure the env-step throughput of a residual training recipe, alone and as two seeds side by side.
 
 One run builds the learner exactly as ``nav-gym train`` would for ``--train-args`` (default: the
-residual defaults; agents/training.py builds the hyperparameters, the residual family and the model)
+residual defaults; agents/training/run.py builds the hyperparameters, the residual family and the model)
 on the residual-wrapped env and times two phases: the reference warm-up (no gradient steps: the env,
 the reference and SB3's collection) and ``--steps`` env steps of learning (actor and critics, after
 the burn-in). ``--processes 1 2`` times one run alone, then two runs at once in two processes (two
@@ -44,9 +44,9 @@ def _one_run(args: Args, seed: int, queue: multiprocessing.Queue) -> None:
 
     import torch
 
-    from agents.sb3 import make_model, make_training_venv
-    from agents.train_args import parse_argv
-    from agents.training import _hyperparameters, learner_hyperparameters, residual_settings
+    from agents.training.sb3 import make_model, make_training_venv
+    from agents.training.settings import parse_argv
+    from agents.training.run import _hyperparameters, learner_hyperparameters, residual_settings
 
     torch.set_num_threads(args.torch_threads)
     train = parse_argv(["--scenario", args.scenario, "--seed", str(seed), *shlex.split(args.train_args)])

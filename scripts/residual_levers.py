@@ -1,7 +1,7 @@
 """Screen residual-learning levers side by side: named train configurations x scenarios x seeds, two at a time.
 
 Each run is ``python train.py`` (niced, one torch thread) with the screening's common settings (5e4 env
-steps, a curve point every 1e4 steps from step 0 on the first 50 validation seeds, agents.validation)
+steps, a curve point every 1e4 steps from step 0 on the first 50 validation seeds, agents.rl.validation)
 plus its configuration's own arguments (:data:`CONFIGS`). When a run finishes, one JSON line is appended
 to ``<out>/runs.jsonl``: the configuration, scenario, seed, env id, the git commit the code ran at, the
 command, every curve point (validation success, collision, |a_res| statistics) and the |a_res|
@@ -132,7 +132,7 @@ def _burn_in_stats(run_dir: Path, burn_in_until: int) -> dict[str, float]:
 
 def _record(args: Run, config: str, scenario: str, seed: int, run_dir: Path, command: list[str], commit: str,
             seconds: float) -> dict:
-    from agents.periodic_evaluation import read_curve, read_episodes
+    from agents.training.periodic_evaluation import read_curve, read_episodes
 
     saved = json.loads((run_dir / "config.json").read_text())
     curve = read_curve(str(run_dir / "eval" / "curve.csv"))

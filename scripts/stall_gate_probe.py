@@ -1,7 +1,7 @@
 """How often the stall gate would open on the reference's own episodes: a lower bound on what it leaves untouched.
 
-Runs the reference on validation seeds (agents.validation) and, for each episode, whether and when the stall
-gate (agents.stall_gate, W and epsilon as given) would open, split by the episode's outcome. An episode that
+Runs the reference on validation seeds (agents.rl.validation) and, for each episode, whether and when the stall
+gate (agents.rl.stall_gate, W and epsilon as given) would open, split by the episode's outcome. An episode that
 succeeds without the gate opening is the reference's under a stall-gated residual whatever the residual does.
 
     python scripts/stall_gate_probe.py --scenarios sparse cluttered --episodes 50 --windows 25 50 --min-progress 0.01
@@ -29,9 +29,9 @@ class Args:
 
 def main(args: Args) -> None:
     import nav_gym  # noqa: F401
-    from agents.loading import make_env_id
-    from agents.stall_gate import StallGate, StallGateSettings
-    from agents.validation import validation_seeds
+    from agents.rl.loading import make_env_id
+    from agents.rl.stall_gate import StallGate, StallGateSettings
+    from agents.rl.validation import validation_seeds
     from baselines.reference import ReferencePolicy
 
     for scenario in args.scenarios:

@@ -1,4 +1,4 @@
-"""The regularised actor loss (agents.regularised_actor) and the LayerNorm critics (agents.critics)."""
+"""The regularised actor loss (agents.rl.regularised_actor) and the LayerNorm critics (agents.rl.critics)."""
 
 from __future__ import annotations
 
@@ -11,10 +11,10 @@ import torch as th
 from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.env_util import make_vec_env
 
-from agents.critics import LayerNormContinuousCritic
-from agents.loading import make_env_id
-from agents.regularised_actor import regularised_actor_loss
-from agents.sb3 import SACHyperparameters, TD3Hyperparameters, learner_env, make_model
+from agents.rl.critics import LayerNormContinuousCritic
+from agents.rl.loading import make_env_id
+from agents.rl.regularised_actor import regularised_actor_loss
+from agents.training.sb3 import SACHyperparameters, TD3Hyperparameters, learner_env, make_model
 
 STEPS = 20
 
@@ -121,7 +121,8 @@ def test_layer_norm_critic_has_a_layer_norm_per_hidden_layer_and_loads_back(tmp_
         assert all(p in {id(q) for q in model.critic.parameters()} for p in map(id, model.critic.qf0.parameters()))
         model.learn(70)
         model.save(tmp_path / "m.zip")
-        loaded = SAC.load(tmp_path / "m.zip", custom_objects={"buffer_size": 1})
+        loaded = SAC.load(tmp_path / "m.zip", custom_objects={"buffer_size": 1, "replay_buffer_class": None,
+                                                             "replay_buffer_kwargs": {}})
         assert isinstance(loaded.critic, LayerNormContinuousCritic)
         obs = th.as_tensor(venv.reset())
         a = th.zeros((1, 7))

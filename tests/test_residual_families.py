@@ -1,5 +1,5 @@
-"""The residual families (agents.residual_family): the set-point residual (agents.setpoint) and the stall gate
-(agents.stall_gate); zero residual is the reference episode by episode, in training wrappers and in saved policies."""
+"""The residual families (agents.rl.residual_family): the set-point residual (agents.rl.setpoint) and the stall gate
+(agents.rl.stall_gate); zero residual is the reference episode by episode, in training wrappers and in saved policies."""
 
 from __future__ import annotations
 
@@ -14,12 +14,12 @@ import pytest
 from gymnasium import spaces
 
 import nav_gym  # noqa: F401  (registers the env ids)
-from agents.loading import load_trained_policy, make_env_id
-from agents.residual import ResidualActionWrapper
-from agents.setpoint import SetpointResidualWrapper, SetpointSettings, decision_gamma, offset, subgoal
-from agents.stall_gate import STALL_GATE_KEY, StallGate, StallGateSettings
+from agents.rl.loading import load_trained_policy, make_env_id
+from agents.rl.residual import ResidualActionWrapper
+from agents.rl.setpoint import SetpointResidualWrapper, SetpointSettings, decision_gamma, offset, subgoal
+from agents.rl.stall_gate import STALL_GATE_KEY, StallGate, StallGateSettings
 from baselines.reference import ReferencePolicy
-from nav_gym.episode import run_episode
+from nav_gym.evaluation.episode import run_episode
 
 REPO = Path(__file__).resolve().parents[1]
 SEEDS = (50_000, 50_001)

@@ -1,4 +1,4 @@
-"""The model selection (agents.selection): the reference unless a candidate beats it on the validation episodes."""
+"""The model selection (agents.training.selection): the reference unless a candidate beats it on the validation episodes."""
 
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.run_dir import run_files
-from agents.selection import Outcomes, choose, select_run
-from nav_gym.statistics import exact_mcnemar
+from agents.rl.run_files import run_files
+from agents.training.selection import Outcomes, choose, select_run
+from nav_gym.reporting.statistics import exact_mcnemar
 
 REPO = Path(__file__).resolve().parents[1]
 SEEDS = tuple(range(50_000, 50_200))

@@ -84,11 +84,11 @@ class _OffPolicyHyperparameters:
     normalize_reward: bool = False
     """VecNormalize's reward scaling: off, so the success bonus and penalties keep their scale."""
     actor_l2_weight: float = 0.0
-    """Residual runs: weight w of mean(a_res^2) in the actor's loss (agents.regularised_actor; 0: SB3's loss)."""
+    """Residual runs: weight w of mean(a_res^2) in the actor's loss (agents.rl.regularised_actor; 0: SB3's loss)."""
     actor_q_normalised: bool = False
     """Residual runs: divide SB3's actor loss by mean |Q| of the batch (TD3+BC; then w = 1 / alpha, 0.4 for 2.5)."""
     critic_layer_norm: bool = False
-    """LayerNorm after every hidden layer of the critics (agents.critics)."""
+    """LayerNorm after every hidden layer of the critics (agents.rl.critics)."""
 
     off_policy: ClassVar[bool] = True
     """Replay-buffer learner: SB3's off-policy arguments apply, and a saved model loads without its buffer."""

@@ -66,7 +66,7 @@ class TrainedPolicy:
         self.files = files
         self.flattener = flattener
         self.goal_gate_radius = float(goal_gate_radius)
-        from agents.residual_family import ResidualSettings
+        from agents.rl.residual_family import ResidualSettings
 
         self.residual_settings = residual_settings if residual_settings is not None else \
             ResidualSettings(scale=self.scale, goal_gate_radius=self.goal_gate_radius)
@@ -107,8 +107,8 @@ class TrainedPolicy:
     def _predict_stateful(self, observation: dict[str, np.ndarray], state: Any, episode_start: Any,
                           deterministic: bool) -> tuple[np.ndarray, Any]:
         """Returns (env action, the episode's controller) for a family whose action depends on the episode's past
-        (:class:`agents.residual_family.EpisodeController`; one observation at a time)."""
-        from agents.residual_family import EpisodeController
+        (:class:`agents.rl.residual_family.EpisodeController`; one observation at a time)."""
+        from agents.rl.residual_family import EpisodeController
 
         if np.ndim(observation["desired_goal"]) != 1:
             raise ValueError(f"a {self.residual_settings.family} residual with its episode state (stall gate or held "
@@ -181,7 +181,7 @@ def load_trained_policy(path: str | os.PathLike, device: str = "cpu", torch_thre
         raise FileNotFoundError(f"no VecNormalize statistics at {files.vecnormalize!r} (the run used normalize): "
                                 f"{EXPECTED_FILES}")
 
-    from agents.residual_family import ResidualSettings
+    from agents.rl.residual_family import ResidualSettings
 
     settings = ResidualSettings.from_config(config) if residual else None
     env_id = str(config.get("env_id") or make_env_id())

@@ -32,8 +32,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from agents.stall_gate import StallGate, StallGateSettings, stall_observation_spaces
-from nav_gym.policies import Policy, diagnostics_of
+from agents.rl.stall_gate import StallGate, StallGateSettings, stall_observation_spaces
+from nav_gym.evaluation.policies import Policy, diagnostics_of
 
 __all__ = ["ResidualActionWrapper", "REFERENCE_KEY", "APPLIED_ACTION_KEY", "DEFAULT_RESIDUAL_SCALE",
            "DEFAULT_GOAL_GATE_RADIUS", "combine_actions", "goal_gate", "augment_observation",
@@ -95,7 +95,7 @@ def combine_actions(reference_action: np.ndarray, residual_action: np.ndarray, s
 def augmented_observation_space(observation_space: spaces.Dict, action_space: spaces.Box,
                                 stall_gate: bool = False) -> spaces.Dict:
     """Returns the Dict space of the env's observation plus ``reference_action`` (bounds of the action), plus the
-    stall gate's keys with ``stall_gate`` (:mod:`agents.stall_gate`)."""
+    stall gate's keys with ``stall_gate`` (:mod:`agents.rl.stall_gate`)."""
     if not isinstance(observation_space, spaces.Dict):
         raise TypeError(f"the residual wrapper needs a Dict observation space, got {type(observation_space).__name__}")
     if REFERENCE_KEY in observation_space.spaces:
@@ -141,7 +141,7 @@ class ResidualActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         reference: any object with the SB3 ``predict`` protocol; default
             ``baselines.ReferencePolicy.from_env(env)``.
         goal_gate_radius: the residual fades out linearly within this distance (m) of the goal (0: never).
-        stall_gate: the settings of a stall gate (:mod:`agents.stall_gate`): the residual acts only once the
+        stall_gate: the settings of a stall gate (:mod:`agents.rl.stall_gate`): the residual acts only once the
             reference has stalled, and the observation carries the gate; None: no stall gate.
     """
 

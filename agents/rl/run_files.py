@@ -7,9 +7,9 @@ A run directory written by ``train.py`` holds::
     replay_buffer.pkl                        final replay buffer (SAC/TD3)
     best/best_model.zip, best/vecnormalize.pkl               best model by periodic evaluation
     checkpoints/model_<N>_steps.zip, model_vecnormalize_<N>_steps.pkl, model_replay_buffer_<N>_steps.pkl
-    eval/curve.csv, eval/episodes.csv        periodic evaluation on the validation seeds (agents.periodic_evaluation)
+    eval/curve.csv, eval/episodes.csv        periodic evaluation on the validation seeds (agents.training.periodic_evaluation)
     eval/models/model_<N>_steps.zip          the model of every curve point (N = 0: the reference)
-    selection.json, selection/               the model selection (agents.selection): the chosen model and why
+    selection.json, selection/               the model selection (agents.training.selection): the chosen model and why
     tb/                                      TensorBoard logs
 
 A run directory given as a policy (:func:`run_files`) means the model that ``selection.json`` chose
@@ -101,7 +101,7 @@ def _find_config(model_path: str) -> str | None:
 
 
 def selected_model(run_dir: str) -> str | None:
-    """Returns the path of the model ``run_dir/selection.json`` chose (agents.selection), None without a selection."""
+    """Returns the path of the model ``run_dir/selection.json`` chose (agents.training.selection), None without a selection."""
     path = os.path.join(run_dir, SELECTION_NAME)
     if not os.path.isfile(path):
         return None

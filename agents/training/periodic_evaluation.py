@@ -1,7 +1,7 @@
 """The learning curve of a run, from step 0, and a "best" model that is never worse than the step-0 policy.
 
 :class:`PeriodicEvaluation` runs the deterministic policy on the same fixed seeds (by default the
-validation seeds, :mod:`agents.validation`) at env step 0 (before any training: for a residual
+validation seeds, :mod:`agents.rl.validation`) at env step 0 (before any training: for a residual
 agent, the reference itself) and then every ``eval_freq`` env steps. Each evaluation is appended
 to ``<run>/eval/curve.csv`` at once (one row: env steps, success, collision and boundary rates,
 mean return and final distance, the norm of the model's own action |a_res| over every step of
@@ -12,7 +12,7 @@ and its episodes, one row each, to
 ``<run>/eval/episodes.csv`` (env steps, seed, success, collision, return, final distance), so
 that two points or two runs can be compared episode by episode. With ``save_models`` the model of
 every point is kept as ``<run>/eval/models/model_<N>_steps.zip`` (the candidates of
-:mod:`agents.selection`; N = 0 is the step-0 policy). The best model is saved
+:mod:`agents.training.selection`; N = 0 is the step-0 policy). The best model is saved
 (atomically) to ``<run>/best/best_model.zip`` only when an evaluation is strictly better than every
 earlier one, the step-0 evaluation included, in the order (success rate, -collision rate, mean
 return): so the saved "best" is never worse than the step-0 policy on these seeds.

@@ -115,7 +115,7 @@ def _validate(args: Train) -> None:
         value = getattr(args, name)
         if value <= 0:
             raise CommandError(f"--{name.replace('_', '-')} must be > 0, got {value}")
-    from agents.validation import VALIDATION_EPISODES
+    from agents.rl.validation import VALIDATION_EPISODES
 
     if not 0 <= args.select_episodes <= VALIDATION_EPISODES:
         raise CommandError(f"--select-episodes must be in [0, {VALIDATION_EPISODES}] (the validation seeds), got "
@@ -124,7 +124,7 @@ def _validate(args: Train) -> None:
         value = getattr(args, name)
         if value < 0:
             raise CommandError(f"--{name.replace('_', '-')} must be >= 0, got {value}")
-    from agents.validation import VALIDATION_EPISODES, check_training_seed
+    from agents.rl.validation import VALIDATION_EPISODES, check_training_seed
 
     try:
         check_training_seed(args.seed, args.n_envs)
@@ -155,10 +155,10 @@ def _validate(args: Train) -> None:
 
 
 def residual_settings(args: Train) -> Any:
-    """Returns the run's :class:`agents.residual_family.ResidualSettings` (CommandError naming a bad option)."""
-    from agents.residual_family import RESIDUAL_FAMILIES, ResidualSettings
-    from agents.setpoint import SetpointSettings
-    from agents.stall_gate import StallGateSettings
+    """Returns the run's :class:`agents.rl.residual_family.ResidualSettings` (CommandError naming a bad option)."""
+    from agents.rl.residual_family import RESIDUAL_FAMILIES, ResidualSettings
+    from agents.rl.setpoint import SetpointSettings
+    from agents.rl.stall_gate import StallGateSettings
 
     if args.residual_family not in RESIDUAL_FAMILIES:
         raise CommandError(f"--residual-family must be one of {list(RESIDUAL_FAMILIES)}, got {args.residual_family!r}")
@@ -241,13 +241,13 @@ def _train(args: Train, env_kwargs: dict[str, Any], hp: Any, saved_config: dict[
     """Builds or loads the model, then (only then) writes config.json and trains; returns the exit code."""
     import torch
 
-    from agents import run_dir as layout
-    from agents.checkpoints import AtomicCheckpointCallback, atomic_write_json, remove_temporaries, save_checkpoint
-    from agents.loading import make_env_id
-    from agents.resume import load_newest, restore_buffer, run_config
-    from agents.sb3 import make_callbacks, make_model, make_training_venv, make_vec_normalize
-    from agents.signals import StopTrainingOnSignal, exit_code
-    from agents.validation import VALIDATION_SEED, validation_seeds
+    from agents.rl import run_files as layout
+    from agents.training.checkpoints import AtomicCheckpointCallback, atomic_write_json, remove_temporaries, save_checkpoint
+    from agents.rl.loading import make_env_id
+    from agents.training.resume import load_newest, restore_buffer, run_config
+    from agents.training.sb3 import make_callbacks, make_model, make_training_venv, make_vec_normalize
+    from agents.training.signals import StopTrainingOnSignal, exit_code
+    from agents.rl.validation import VALIDATION_SEED, validation_seeds
     from stable_baselines3.common.callbacks import CallbackList
 
     torch.set_num_threads(args.torch_threads)
@@ -340,7 +340,7 @@ def _train(args: Train, env_kwargs: dict[str, Any], hp: Any, saved_config: dict[
             files = save_checkpoint(model, out_dir, final=True, save_replay_buffer=args.save_replay_buffer)
         print(f"done: {model.num_timesteps} steps; saved {files.model}")
         if args.select_episodes > 0 and args.eval_freq > 0:
-            from agents.selection import select_run
+            from agents.training.selection import select_run
 
             venv.close()
             select_run(out_dir, args.select_episodes)

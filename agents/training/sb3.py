@@ -22,8 +22,8 @@ from stable_baselines3.common.logger import HumanOutputFormat, Logger
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 from torch import nn
 
-from agents.critics import policy_class
-from agents.hyperparameters import (ALGORITHMS, HYPERPARAMETERS, PURE_RL_DEFAULTS, Hyperparameters, PPOHyperparameters,
+from agents.rl.critics import policy_class
+from agents.rl.hyperparameters import (ALGORITHMS, HYPERPARAMETERS, PURE_RL_DEFAULTS, Hyperparameters, PPOHyperparameters,
                                     SACHyperparameters, TD3Hyperparameters, algorithm_class, pure_rl_hyperparameters)
 from agents.training.periodic_evaluation import PeriodicEvaluation
 
@@ -185,8 +185,8 @@ def make_callbacks(out_dir: str, eval_env: VecEnv | None, *, eval_freq: int, eva
     """Returns the monitoring callbacks of a training run: episode metrics, and the learning curve (from
     step 0) to ``out_dir/eval/curve.csv`` with the best model to ``out_dir/best`` and the model of every point
     to ``out_dir/eval/models`` (``save_models``)
-    (:class:`agents.periodic_evaluation.PeriodicEvaluation`; ``eval_freq`` in env steps, 0: off).
-    Checkpoints are :class:`agents.checkpoints.AtomicCheckpointCallback`'s (agents.training adds it).
+    (:class:`agents.training.periodic_evaluation.PeriodicEvaluation`; ``eval_freq`` in env steps, 0: off).
+    Checkpoints are :class:`agents.training.checkpoints.AtomicCheckpointCallback`'s (agents.training adds it).
     """
     callbacks: list[BaseCallback] = [EpisodeMetricsCallback()]
     if eval_env is not None and eval_freq > 0:
@@ -200,15 +200,15 @@ def learner_env(env: gym.Env, *, residual: bool, scale: float, observation: str,
                 setpoint: Any = None, gamma: float = 0.99) -> gym.Env:
     """Returns ``env`` as the learner sees it: residual-wrapped (residual runs), then flat (``observation="flat"``).
 
-    ``family`` is the residual's (:data:`agents.residual_family.RESIDUAL_FAMILIES`): ``velocity``, the joint
-    velocity residual of :class:`agents.residual.ResidualActionWrapper` (``scale``, ``goal_gate_radius``,
+    ``family`` is the residual's (:data:`agents.rl.residual_family.RESIDUAL_FAMILIES`): ``velocity``, the joint
+    velocity residual of :class:`agents.rl.residual.ResidualActionWrapper` (``scale``, ``goal_gate_radius``,
     optional ``stall_gate`` settings), or ``setpoint``, the goal offset of
-    :class:`agents.setpoint.SetpointResidualWrapper` (``setpoint`` settings; rewards summed with ``gamma``).
+    :class:`agents.rl.setpoint.SetpointResidualWrapper` (``setpoint`` settings; rewards summed with ``gamma``).
     A module-level function, so ``functools.partial(learner_env, ...)`` can be the ``wrapper_class``
     of ``make_vec_env`` in subprocess workers.
     """
-    from agents.observation import FlatObservation
-    from agents.residual_family import wrap_residual
+    from agents.rl.observation import FlatObservation
+    from agents.rl.residual_family import wrap_residual
 
     if residual:
         env = wrap_residual(env, family=family, scale=scale, goal_gate_radius=goal_gate_radius,
@@ -220,7 +220,7 @@ def make_training_venv(env_kwargs: dict, n_envs: int, seed: int, *, residual: bo
                        goal_gate_radius: float, **family: Any) -> VecEnv:
     """Returns a VecEnv of ``n_envs`` monitored envs (env i seeded ``seed + i``) as the learner sees them
     (:func:`learner_env`; ``family``: its residual-family arguments): a SubprocVecEnv when ``n_envs > 1``, whose
-    workers ignore SIGINT/SIGTERM (the main process stops training and saves, :mod:`agents.signals`), else a
+    workers ignore SIGINT/SIGTERM (the main process stops training and saves, :mod:`agents.training.signals`), else a
     DummyVecEnv."""
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv

@@ -37,12 +37,12 @@ class Train:
     """Scale of the residual (> 0): at most this fraction of the action range is added to a_ref."""
     goal_gate_radius: float = DEFAULT_GOAL_GATE_RADIUS
     """Residual runs: the residual fades out linearly within this distance (m) of the goal, so the goal stays an
-    equilibrium (0: no gate; agents/residual.py)."""
+    equilibrium (0: no gate; agents/rl/residual.py)."""
     residual_family: str = "velocity"
-    """Residual runs: what the learned action changes (agents.residual_family): velocity (a joint-velocity residual
+    """Residual runs: what the learned action changes (agents.rl.residual_family): velocity (a joint-velocity residual
     on a_ref) or setpoint (an offset of the goal given to the reference, held for --setpoint-hold steps)."""
     stall_gate: bool = False
-    """velocity residual: the residual acts only once the reference has stalled (agents.stall_gate)."""
+    """velocity residual: the residual acts only once the reference has stalled (agents.rl.stall_gate)."""
     stall_window: int = 50
     """Stall gate: W, the control steps over which progress is measured."""
     stall_min_progress: float = 0.01
@@ -53,7 +53,7 @@ class Train:
     """setpoint residual: delta_max (m) < r, the largest offset of the goal."""
     setpoint_hold: int = 5
     """setpoint residual: k, control steps each offset is held (the learner counts decisions; its step counts and
-    gamma are converted: agents/training.py)."""
+    gamma are converted: agents/training/run.py)."""
     scenario: str = EnvConfig.scenario
     """Scenario of the environment (nav_gym.envs.config.SCENARIOS)."""
     robot: str = EnvConfig.robot
@@ -68,7 +68,7 @@ class Train:
     """Parallel envs: SubprocVecEnv when > 1, DummyVecEnv when 1."""
     seed: int = 0
     """Seed of the model and of the training envs (env i gets seed + i); kept below the validation seeds
-    (agents.validation.VALIDATION_SEED - n_envs), so training never meets the validation or held-out seeds."""
+    (agents.rl.validation.VALIDATION_SEED - n_envs), so training never meets the validation or held-out seeds."""
     out_dir: str | None = None
     """Run directory (default runs/<algo>_<residual|pure>_<scenario>_<robot>_seed<seed>; with --resume, the resumed run's)."""
     eval_freq: int = 10_000
@@ -76,10 +76,10 @@ class Train:
     eval/episodes.csv, the model of each point in eval/models/); keep the best model, never worse than the step-0
     policy (0: never)."""
     eval_episodes: int = 50
-    """Episodes per periodic evaluation: the first this many validation seeds (agents.validation: 50000 + i), the
+    """Episodes per periodic evaluation: the first this many validation seeds (agents.rl.validation: 50000 + i), the
     same each time."""
     select_episodes: int = 200
-    """After training, choose the shipped model on this many validation episodes (agents.selection: the candidate
+    """After training, choose the shipped model on this many validation episodes (agents.training.selection: the candidate
     that beats the step-0 model, the reference, by a one-sided exact McNemar test, else the reference; needs
     --eval-freq > 0, whose points are the candidates); written to selection.json, which nav-gym evaluate --policy
     <run dir> follows (0: no selection, the run directory means model.zip)."""
@@ -88,11 +88,11 @@ class Train:
     actor_learning_rate_factor: float | None = None
     """SAC/TD3 residual runs: override the actor's learning rate as a fraction of --learning-rate."""
     actor_l2_weight: float | None = None
-    """SAC/TD3 residual runs: override the weight of mean(a_res^2) in the actor loss (agents.regularised_actor)."""
+    """SAC/TD3 residual runs: override the weight of mean(a_res^2) in the actor loss (agents.rl.regularised_actor)."""
     actor_q_normalised: tyro.conf.DisallowNone[bool | None] = None
     """SAC/TD3 residual runs: divide the actor's Q term by mean |Q| of the batch (TD3+BC's normalisation)."""
     critic_layer_norm: tyro.conf.DisallowNone[bool | None] = None
-    """SAC/TD3: LayerNorm after every hidden layer of the critics (agents.critics)."""
+    """SAC/TD3: LayerNorm after every hidden layer of the critics (agents.rl.critics)."""
     warmup_noise_std: float | None = None
     """SAC/TD3 residual runs: override the std of the Gaussian warm-up residual (residual units)."""
     log_std_init: float | None = None

@@ -1,15 +1,15 @@
 """Model selection on the validation seeds: the model a run ships is never worse than the reference by construction.
 
 The candidates are the models the periodic evaluation kept (``eval/models/model_<N>_steps.zip``,
-:mod:`agents.periodic_evaluation`) and the final ``model.zip``; the step-0 model is the reference
+:mod:`agents.training.periodic_evaluation`) and the final ``model.zip``; the step-0 model is the reference
 itself (an untrained residual's action is exactly the reference's, tests/test_residual_families.py).
-Each is played on the same :data:`agents.validation.VALIDATION_EPISODES` validation episodes (seeds
+Each is played on the same :data:`agents.rl.validation.VALIDATION_EPISODES` validation episodes (seeds
 50000-50199, apart from training and from the held-out 100000-100099) and compared with the step-0
 model episode by episode:
 
 * gains = episodes the candidate succeeds in and the reference does not, losses the converse;
 * p = the one-sided exact McNemar p-value of the gains against the losses
-  (:func:`nav_gym.statistics.exact_mcnemar`, "greater");
+  (:func:`nav_gym.reporting.statistics.exact_mcnemar`, "greater");
 * a candidate qualifies when p < alpha / m (Bonferroni over the m candidates besides the reference,
   alpha = :data:`ALPHA`, so the chance of shipping a model that is no better than the reference stays
   below alpha however many candidates there are) and its collision rate is at most the reference's
@@ -19,7 +19,7 @@ model episode by episode:
 
 :func:`select_run` writes ``<run>/selection.json`` (the rule, every candidate's figures, the choice and
 why, and the final model's figures beside it, so nobody mistakes selection for learning), and
-``nav-gym evaluate --policy <run dir>`` evaluates the chosen model (:func:`agents.run_dir.run_files`);
+``nav-gym evaluate --policy <run dir>`` evaluates the chosen model (:func:`agents.rl.run_files.run_files`);
 ``<run dir>/model.zip`` names the final model explicitly. Each candidate's episodes are kept in
 ``<run>/selection/model_<N>_steps.csv`` as they finish, so an interrupted selection resumes.
 """
@@ -36,8 +36,8 @@ from typing import Any
 
 import numpy as np
 
-from agents.run_dir import CONFIG_NAME, MODEL_NAME, SELECTION, SELECTION_NAME, model_steps
-from agents.validation import VALIDATION_EPISODES, VALIDATION_SEED, validation_seeds
+from agents.rl.run_files import CONFIG_NAME, MODEL_NAME, SELECTION, SELECTION_NAME, model_steps
+from agents.rl.validation import VALIDATION_EPISODES, VALIDATION_SEED, validation_seeds
 
 __all__ = ["ALPHA", "COLLISION_MARGIN", "Outcomes", "Verdict", "choose", "candidate_models", "select_run", "Select"]
 
@@ -85,7 +85,7 @@ def _verdict(candidate: Outcomes, reference: Outcomes, threshold: float, collisi
         raise ValueError(f"candidate at {candidate.steps} steps was played on other seeds than the reference")
     ours, theirs = np.asarray(candidate.success), np.asarray(reference.success)
     gains, losses = int(np.sum(ours & ~theirs)), int(np.sum(~ours & theirs))
-    from nav_gym.statistics import exact_mcnemar
+    from nav_gym.reporting.statistics import exact_mcnemar
 
     p = exact_mcnemar(gains, losses, alternative="greater")
     qualifies = p < threshold and candidate.collision_rate <= reference.collision_rate + collision_margin + 1e-12
@@ -153,8 +153,8 @@ def _play(model: str, seeds: Sequence[int], path: str, progress: Callable[[str],
     """Plays the model on every seed missing from ``path``, appending one row per episode."""
     import gymnasium as gym
 
-    from agents.loading import load_trained_policy
-    from nav_gym.episode import run_episode
+    from agents.rl.loading import load_trained_policy
+    from nav_gym.evaluation.episode import run_episode
 
     done: set[int] = set()
     if os.path.isfile(path):
@@ -182,7 +182,7 @@ def _play(model: str, seeds: Sequence[int], path: str, progress: Callable[[str],
 
 
 def _figures(outcomes: Outcomes) -> dict[str, Any]:
-    from nav_gym.statistics import wilson_interval
+    from nav_gym.reporting.statistics import wilson_interval
 
     n = len(outcomes.seeds)
     s, c = int(np.sum(outcomes.success)), int(np.sum(outcomes.collision))
@@ -223,7 +223,7 @@ def select_run(run_dir: str, episodes: int = VALIDATION_EPISODES, alpha: float =
         return {**_figures(o), "model": os.path.relpath(o.model, run_dir)}
 
     selection = {
-        "rule": "agents.selection: the candidate whose validation success beats the step-0 model (the reference) by a "
+        "rule": "agents.training.selection: the candidate whose validation success beats the step-0 model (the reference) by a "
                 "one-sided exact McNemar test at alpha / m with collisions <= the reference's + margin; else the "
                 "reference",
         "alpha": alpha, "collision_margin": collision_margin, "validation_seeds": [VALIDATION_SEED, seeds[-1]],
@@ -234,7 +234,7 @@ def select_run(run_dir: str, episodes: int = VALIDATION_EPISODES, alpha: float =
         "final": None if final is None else relative(final),
         "selected_at": datetime.datetime.now().isoformat(timespec="seconds"),
     }
-    from agents.checkpoints import atomic_write_json
+    from agents.training.checkpoints import atomic_write_json
 
     atomic_write_json(os.path.join(run_dir, SELECTION_NAME), selection)
     progress(f"{run_dir}: {reason}")
@@ -243,7 +243,7 @@ def select_run(run_dir: str, episodes: int = VALIDATION_EPISODES, alpha: float =
 
 @dataclasses.dataclass
 class Select:
-    """Choose a run's shipped model on the validation seeds (agents/selection.py): the candidate that beats the
+    """Choose a run's shipped model on the validation seeds (agents/training/selection.py): the candidate that beats the
     step-0 model (the reference) by a one-sided exact McNemar test, else the reference; writes <run>/selection.json,
     which nav-gym evaluate --policy <run> follows."""
 

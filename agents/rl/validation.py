@@ -5,8 +5,8 @@ Three disjoint seed ranges keep selection honest:
 * training: the training envs are reset with ``seed + i`` (``i < n_envs``) and then run on their own
   random streams; ``--seed`` is kept below :data:`VALIDATION_SEED` - ``n_envs``;
 * validation: :data:`VALIDATION_SEED` + i, i < :data:`VALIDATION_EPISODES` (50000-50199). The periodic
-  evaluation's learning curve (:mod:`agents.periodic_evaluation`) uses the first ``eval_episodes`` of
-  them, and the model selection (:mod:`agents.selection`) all of them;
+  evaluation's learning curve (:mod:`agents.training.periodic_evaluation`) uses the first ``eval_episodes`` of
+  them, and the model selection (:mod:`agents.training.selection`) all of them;
 * held-out: ``nav_gym.evaluation.DEFAULT_SEED`` + i (100000-100099), the evaluation suite's, on
   which a chosen model is reported and never chosen.
 """

@@ -35,7 +35,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from nav_gym.policies import Policy, diagnostics_of
+from nav_gym.evaluation.policies import Policy, diagnostics_of
 
 __all__ = ["SetpointSettings", "SetpointResidualWrapper", "subgoal", "offset", "decision_gamma", "SETPOINT_DIM"]
 
@@ -162,7 +162,7 @@ class SetpointResidualWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return observation, total, terminated, truncated, info
 
     def diagnostics(self) -> Mapping[str, Any]:
-        """Returns the reference's diagnostics for its latest action (:class:`nav_gym.policies.Diagnosed`)."""
+        """Returns the reference's diagnostics for its latest action (:class:`nav_gym.evaluation.policies.Diagnosed`)."""
         return diagnostics_of(self.reference)
 
     def compute_reward(self, achieved_goal, desired_goal, info):

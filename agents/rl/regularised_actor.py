@@ -21,7 +21,7 @@ deterministic residual assumes ``use_sde=False`` (the residual runs' setting).
 
 The critics' updates are SB3's (clipped double Q, SAC's entropy term, n-step discounts); only the
 actor's loss differs. The two classes here are mixins placed before SB3's class
-(:class:`agents.algorithms.ResidualSAC`); their settings are attributes saved with the model.
+(:class:`agents.rl.algorithms.ResidualSAC`); their settings are attributes saved with the model.
 """
 
 from __future__ import annotations
@@ -71,7 +71,7 @@ class _ActorLoss:
 
 
 class RegularisedSACStep(_ActorLoss):
-    """SAC's gradient step with the regularised actor loss of :mod:`agents.regularised_actor`."""
+    """SAC's gradient step with the regularised actor loss of :mod:`agents.rl.regularised_actor`."""
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         self.policy.set_training_mode(True)
@@ -131,7 +131,7 @@ class RegularisedSACStep(_ActorLoss):
 
 
 class RegularisedTD3Step(_ActorLoss):
-    """TD3's gradient step with the regularised actor loss of :mod:`agents.regularised_actor` (TD3+BC's form)."""
+    """TD3's gradient step with the regularised actor loss of :mod:`agents.rl.regularised_actor` (TD3+BC's form)."""
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         self.policy.set_training_mode(True)

@@ -1,14 +1,14 @@
 """The residual families, in one registry: what the learned action changes, in training and in a saved policy.
 
 * ``velocity``: a joint-velocity residual added to the reference's action,
-  a = clip(a_ref + scale * g(d) * s_t * a_res, -1, 1) (:class:`agents.residual.ResidualActionWrapper`;
-  g the goal gate, s_t the optional stall gate of :mod:`agents.stall_gate`, else 1);
+  a = clip(a_ref + scale * g(d) * s_t * a_res, -1, 1) (:class:`agents.rl.residual.ResidualActionWrapper`;
+  g the goal gate, s_t the optional stall gate of :mod:`agents.rl.stall_gate`, else 1);
 * ``setpoint``: an offset of the goal given to the unchanged reference, held for k control steps
-  (:class:`agents.setpoint.SetpointResidualWrapper`).
+  (:class:`agents.rl.setpoint.SetpointResidualWrapper`).
 
 :func:`wrap_residual` builds a family's training wrapper; :class:`ResidualSettings` is what a run records
 (``config.json``'s ``residual_family``) and what :class:`EpisodeController` needs to replay the same rule
-on raw observations, one episode at a time, when a saved policy is evaluated (:mod:`agents.loading`).
+on raw observations, one episode at a time, when a saved policy is evaluated (:mod:`agents.rl.loading`).
 A family's learner counts decisions: :attr:`ResidualSettings.steps_per_decision` control steps each.
 """
 
@@ -21,10 +21,10 @@ from typing import Any, Callable
 import gymnasium as gym
 import numpy as np
 
-from agents.residual import (DEFAULT_GOAL_GATE_RADIUS, DEFAULT_RESIDUAL_SCALE, ResidualActionWrapper,
+from agents.rl.residual import (DEFAULT_GOAL_GATE_RADIUS, DEFAULT_RESIDUAL_SCALE, ResidualActionWrapper,
                              augment_observation, combine_actions, goal_gate)
-from agents.setpoint import SetpointResidualWrapper, SetpointSettings, offset, subgoal
-from agents.stall_gate import StallGate, StallGateSettings
+from agents.rl.setpoint import SetpointResidualWrapper, SetpointSettings, offset, subgoal
+from agents.rl.stall_gate import StallGate, StallGateSettings
 
 __all__ = ["RESIDUAL_FAMILIES", "ResidualSettings", "wrap_residual", "EpisodeController"]
 
