@@ -26,6 +26,7 @@ import shlex
 from pathlib import Path
 from typing import Any
 
+from agents.rl.validation import VALIDATION_SEED
 from nav_gym.envs.env import DEFAULT_MAX_EPISODE_STEPS
 from nav_gym.evaluation.evaluator import DEFAULT_EPISODES, DEFAULT_SEED
 from nav_gym.robots import ROBOTS
@@ -72,7 +73,7 @@ class StudyConfig:
     The default is issue 8's study: the iiwa on cluttered, shelf and sparse; residual SAC, pure
     SAC, residual TD3, the reference and its two ablations; 3 training seeds of 1e5 env steps;
     100 held-out episodes per policy; a learning curve from step 0 (``curve_every`` steps, each
-    point ``curve_episodes`` episodes on the training run's own evaluation env, seed + 10000).
+    point ``curve_episodes`` episodes on the training run's own evaluation env, the validation seeds 50000 + i).
     """
 
     robot: str = "kuka_iiwa"
@@ -117,9 +118,9 @@ class StudyConfig:
             _count(name, getattr(self, name), lowest)
         for seed in self.seeds:
             _count("seeds", seed, 0)
-            if seed + 10_001 >= self.eval_seed:
-                raise ValueError(f"seeds must be < eval_seed - 10001 = {self.eval_seed - 10_001} (a run's "
-                                 f"evaluation env uses seed + 10000), got {seed}")
+            if seed >= min(VALIDATION_SEED, self.eval_seed) - 1:
+                raise ValueError(f"seeds must be < {min(VALIDATION_SEED, self.eval_seed) - 1} (a run trains below the "
+                                 f"validation seeds, {VALIDATION_SEED} + i, and the held-out ones), got {seed}")
 
     @property
     def learned(self) -> tuple[str, ...]:
