@@ -1,14 +1,15 @@
-"""Measure the env-step throughput of the default residual SAC learner, alone and as two seeds side by side.
+"""Measure the env-step throughput of a residual training recipe, alone and as two seeds side by side.
 
-One run builds the default residual SAC (agents/training/sb3.py: flat observation, 3-step returns, (256, 256)
-networks, batch 256, one gradient step per ``train_freq`` = 2 env steps, one torch thread) on the
-residual-wrapped env and times two phases: the reference warm-up (no gradient steps: the env,
-the reference and SB3's collection) and ``--steps`` env steps of learning (actor and critics).
-``--processes 1 2`` times one run alone, then two runs at once in two processes (two seeds on two
-cores), and prints env steps/s per run and in total.
+One run builds the learner exactly as ``nav-gym train`` would for ``--train-args`` (default: the
+residual defaults; agents/training/run.py builds the hyperparameters, the residual family and the model)
+on the residual-wrapped env and times two phases: the reference warm-up (no gradient steps: the env,
+the reference and SB3's collection) and ``--steps`` env steps of learning (actor and critics, after
+the burn-in). ``--processes 1 2`` times one run alone, then two runs at once in two processes (two
+seeds on two cores), and prints env steps/s per run and in total, and what a 1e5-step run costs at
+those rates (5e3 warm-up steps, the rest learning; the periodic evaluation comes on top).
 
     python scripts/bench_training.py                              # 1 and 2 processes, the defaults
-    python scripts/bench_training.py --processes 2 --train-freq 1  # what one update per env step costs
+    python scripts/bench_training.py --processes 1 --train-args "--actor-l2-weight 1 --critic-layer-norm"
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import tyro
 
 @dataclasses.dataclass
 class Args:
-    """Time the default residual SAC learner on NavGym/RedundantArmNav-v1."""
+    """Time a residual training recipe on NavGym/RedundantArmNav-v1."""
 
     processes: tuple[int, ...] = (1, 2)
     """Numbers of runs to time side by side, one process each."""
@@ -32,46 +33,46 @@ class Args:
     """Env steps of the learning phase (after the warm-up; the critic burn-in is skipped here)."""
     scenario: str = "cluttered"
     """Scenario."""
-    train_freq: int | None = None
-    """Override env steps per gradient step (default: the SAC default)."""
-    batch_size: int | None = None
-    """Override the minibatch size."""
-    net_arch: tuple[int, ...] | None = None
-    """Override the hidden layers."""
+    train_args: str = ""
+    """The recipe: nav-gym train arguments, one string (e.g. "--actor-l2-weight 1 --critic-layer-norm")."""
     torch_threads: int = 1
     """torch.set_num_threads (train.py's default)."""
 
 
 def _one_run(args: Args, seed: int, queue: multiprocessing.Queue) -> None:
+    import shlex
+
     import torch
-    from stable_baselines3.common.env_util import make_vec_env
 
-    import functools
-
-    from agents.rl.loading import make_env_id
-    from agents.training.sb3 import SACHyperparameters, learner_env, make_model
+    from agents.training.sb3 import make_model, make_training_venv
+    from agents.training.settings import parse_argv
+    from agents.training.run import _hyperparameters, learner_hyperparameters, residual_settings
 
     torch.set_num_threads(args.torch_threads)
-    overrides = {k: v for k, v in (("train_freq", args.train_freq), ("batch_size", args.batch_size),
-                                    ("net_arch", args.net_arch)) if v is not None}
-    hp = SACHyperparameters(learning_starts=args.warmup, critic_burn_in_until=args.warmup,
-                            buffer_size=args.warmup + args.steps + 10, **overrides)
-    wrapper = functools.partial(learner_env, residual=True, scale=0.5, observation=hp.observation)
-    venv = make_vec_env(make_env_id(), n_envs=1, seed=seed, env_kwargs={"scenario": args.scenario},
-                        wrapper_class=wrapper)
-    model = make_model("sac", venv, hp, residual=True, seed=seed)
+    train = parse_argv(["--scenario", args.scenario, "--seed", str(seed), *shlex.split(args.train_args)])
+    settings = residual_settings(train)
+    k = settings.steps_per_decision
+    hp = dataclasses.replace(_hyperparameters(train), learning_starts=args.warmup, critic_burn_in_until=args.warmup,
+                             buffer_size=args.warmup + args.steps + 10)
+    learner_hp = learner_hyperparameters(hp, k)
+    venv = make_training_venv({"scenario": args.scenario, "max_episode_steps": train.max_episode_steps}, 1, seed,
+                              residual=True, scale=train.residual_scale, observation=hp.observation,
+                              goal_gate_radius=train.goal_gate_radius, family=settings.family,
+                              stall_gate=settings.stall_gate, setpoint=settings.setpoint, gamma=hp.gamma)
+    model = make_model("sac" if train.algo == "sac" else train.algo, venv, learner_hp, residual=True, seed=seed)
     t0 = time.perf_counter()
-    model.learn(args.warmup)
+    model.learn(-(-args.warmup // k))
     t1 = time.perf_counter()
-    model.learn(args.steps, reset_num_timesteps=False)
+    model.learn(-(-args.steps // k), reset_num_timesteps=False)
     t2 = time.perf_counter()
     venv.close()
-    queue.put((args.warmup / (t1 - t0), args.steps / (t2 - t1), hp))
+    queue.put((args.warmup / (t1 - t0), args.steps / (t2 - t1), learner_hp))
 
 
 def main(args: Args) -> None:
     context = multiprocessing.get_context("spawn")
-    print(f"residual SAC on {args.scenario}: warm-up {args.warmup} steps, learning {args.steps} steps")
+    print(f"residual learner on {args.scenario} ({args.train_args or 'the defaults'}): warm-up {args.warmup} steps, "
+          f"learning {args.steps} steps")
     for n in args.processes:
         queue = context.Queue()
         workers = [context.Process(target=_one_run, args=(args, seed, queue)) for seed in range(n)]
@@ -83,10 +84,12 @@ def main(args: Args) -> None:
         hp = results[0][2]
         warm = [r[0] for r in results]
         learn = [r[1] for r in results]
+        projected = 5000 / min(warm) + 95_000 / min(learn)
         print(f"{n} process(es): warm-up {min(warm):.0f}-{max(warm):.0f} env steps/s per run; learning "
               f"{min(learn):.0f}-{max(learn):.0f} env steps/s per run, {sum(learn):.0f} in total "
-              f"(net {list(hp.net_arch)}, batch {hp.batch_size}, one gradient step per {hp.train_freq} env steps, "
-              f"{args.torch_threads} torch thread(s))", flush=True)
+              f"(net {list(hp.net_arch)}, batch {hp.batch_size}, one gradient step per {hp.train_freq} learner "
+              f"steps, {args.torch_threads} torch thread(s)); a 1e5-step run: {projected / 60:.1f} min of training "
+              "per run at these rates", flush=True)
 
 
 if __name__ == "__main__":

@@ -15,7 +15,7 @@ from agents import cli
 from nav_gym import cli as env_cli
 
 REPO = Path(__file__).resolve().parents[1]
-COMMANDS = ("evaluate", "train", "compare", "bench")
+COMMANDS = ("evaluate", "train", "select", "compare", "bench")
 
 
 def _run(*argv: str) -> subprocess.CompletedProcess:
@@ -41,9 +41,10 @@ def test_each_subcommand_help_lists_its_options(command, capsys):
     assert stop.value.code == 0
     out = capsys.readouterr().out
     assert f"nav-gym {command}" in out
-    expected = {"evaluate": "--policy", "train": "--total-timesteps", "compare": "--dry-run", "bench": "--processes"}
+    expected = {"evaluate": "--policy", "train": "--total-timesteps", "select": "--episodes", "compare": "--dry-run",
+                "bench": "--processes"}
     assert expected[command] in out
-    if command != "compare":
+    if command not in ("compare", "select"):  # neither makes an environment of its own settings
         assert "--env KEY=VALUE" in out
 
 

@@ -44,7 +44,7 @@ def trained_run(tmp_path_factory):
     """Returns the run directory of a 300-step, 2-env SAC residual training run (train.py as a subprocess)."""
     out = tmp_path_factory.mktemp("train") / "run"
     result = _train("--total-timesteps", "300", "--n-envs", "2", "--eval-freq", "200", "--eval-episodes", "1",
-                    "--checkpoint-freq", "200", "--out-dir", str(out), *TINY)
+                    "--checkpoint-freq", "200", "--select-episodes", "3", "--out-dir", str(out), *TINY)
     assert result.returncode == 0, result.stderr[-3000:]
     return out, result
 
@@ -66,7 +66,9 @@ def test_train_writes_its_files(trained_run):
 
 def test_load_trained_policy_predicts_on_raw_observations(trained_run, make_env):
     out, _ = trained_run
-    policy = load_trained_policy(out)
+    chosen = json.loads((out / "selection.json").read_text())["chosen"]["model"]
+    assert load_trained_policy(out).files.model == str(out / chosen)  # the run directory means the chosen model
+    policy = load_trained_policy(out / "model.zip")
     assert policy.env_kwargs["max_episode_steps"] == EPISODE_STEPS and policy.residual and policy.scale == 0.2
     assert policy.goal_gate_radius == 0.1
     assert 300 <= policy.model.num_timesteps < 300 + 4 * 2  # SB3 collects train_freq steps per env at a time

@@ -36,6 +36,8 @@ import torch as th
 from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 
+from agents.rl.regularised_actor import RegularisedSACStep, RegularisedTD3Step
+
 __all__ = ["ResidualSAC", "ResidualTD3", "StartsAsReference", "actor_only_parameters"]
 
 
@@ -130,12 +132,14 @@ class StartsAsReference:
         self.logger.record("train/actor_frozen", 1.0)
 
 
-class ResidualSAC(StartsAsReference, SAC):
-    """SAC (Haarnoja et al. 2018) with the reference warm-up and critic burn-in of :mod:`agents.rl.algorithms`."""
+class ResidualSAC(StartsAsReference, RegularisedSACStep, SAC):
+    """SAC (Haarnoja et al. 2018) with the reference warm-up and critic burn-in of :mod:`agents.rl.algorithms`
+    and the actor loss of :mod:`agents.rl.regularised_actor` (SB3's with ``actor_l2_weight`` = 0)."""
 
 
-class ResidualTD3(StartsAsReference, TD3):
-    """TD3 (Fujimoto et al. 2018) with the reference warm-up and critic burn-in of :mod:`agents.rl.algorithms`.
+class ResidualTD3(StartsAsReference, RegularisedTD3Step, TD3):
+    """TD3 (Fujimoto et al. 2018) with the reference warm-up and critic burn-in of :mod:`agents.rl.algorithms`
+    and the actor loss of :mod:`agents.rl.regularised_actor` (SB3's with ``actor_l2_weight`` = 0).
 
     The warm-up residual replaces TD3's action noise until ``learning_starts``.
     """

@@ -20,7 +20,7 @@ from stable_baselines3.common.noise import NormalActionNoise
 
 from agents.rl.algorithms import ResidualSAC, ResidualTD3
 from agents.rl.observation import OBSERVATION_MODES
-from nav_gym.validation import fraction, non_negative, non_negative_int, positive, positive_int
+from nav_gym.validation import fraction, non_negative, non_negative_int, number, positive, positive_int
 
 __all__ = ["HYPERPARAMETERS", "ALGORITHMS", "SACHyperparameters", "TD3Hyperparameters", "PPOHyperparameters",
            "Hyperparameters", "PURE_RL_DEFAULTS", "pure_rl_hyperparameters", "algorithm_class"]
@@ -74,6 +74,12 @@ class _OffPolicyHyperparameters:
     """Env steps until which only the critics learn (>= learning_starts; = learning_starts: no burn-in)."""
     normalize_reward: bool = False
     """VecNormalize's reward scaling: off, so the success bonus and penalties keep their scale."""
+    actor_l2_weight: float = 0.0
+    """Residual runs: weight w of mean(a_res^2) in the actor's loss (agents.rl.regularised_actor; 0: SB3's loss)."""
+    actor_q_normalised: bool = False
+    """Residual runs: divide SB3's actor loss by mean |Q| of the batch (TD3+BC; then w = 1 / alpha, 0.4 for 2.5)."""
+    critic_layer_norm: bool = False
+    """LayerNorm after every hidden layer of the critics (agents.rl.critics)."""
 
     off_policy: ClassVar[bool] = True
     """Replay-buffer learner: SB3's off-policy arguments apply, and a saved model loads without its buffer."""
@@ -169,7 +175,8 @@ class TD3Hyperparameters(_OffPolicyHyperparameters):
 
 
 PURE_RL_DEFAULTS: dict[str, Any] = {"learning_starts": 1000, "warmup_zero_fraction": 0.0, "critic_burn_in_until": 0,
-                                     "actor_learning_rate_factor": 1.0}
+                                     "actor_learning_rate_factor": 1.0, "actor_l2_weight": 0.0,
+                                     "actor_q_normalised": False}
 """Overrides of the residual defaults for pure RL (no reference to start from): SB3's uniform
 warm-up (the residual warm-up does not apply), no burn-in, and for SAC SB3's initial spread and
 entropy coefficient (``log_std_init=None``, ``ent_coef="auto"``)."""
@@ -253,6 +260,10 @@ def _common_off_policy_checks(hp: Any) -> None:
     fraction("warmup_zero_fraction", hp.warmup_zero_fraction, open_at_zero=False)
     fraction("actor_learning_rate_factor", hp.actor_learning_rate_factor)
     fraction("warmup_noise_std", hp.warmup_noise_std, open_at_zero=False)  # residual units
+    number("actor_l2_weight", hp.actor_l2_weight, at_least=0, at_most=100)
+    for name in ("actor_q_normalised", "critic_layer_norm"):
+        if not isinstance(getattr(hp, name), bool):
+            raise ValueError(f"{name} must be a bool, got {getattr(hp, name)!r}")
     if isinstance(hp.gradient_steps, bool) or not isinstance(hp.gradient_steps, int) or hp.gradient_steps == 0 \
             or hp.gradient_steps < -1:
         raise ValueError(f"gradient_steps must be an integer >= 1 or -1 (as many as env steps), got {hp.gradient_steps!r}")

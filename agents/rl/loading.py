@@ -50,7 +50,8 @@ class TrainedPolicy:
     def __init__(self, model: Any, *, algorithm: str, residual: bool, scale: float, env_kwargs: dict[str, Any],
                  reference: Any = None, vec_normalize: Any = None, config: dict[str, Any] | None = None,
                  files: RunFiles | None = None, flattener: ObservationFlattener | None = None,
-                 env_id: str | None = None, goal_gate_radius: float = 0.0) -> None:
+                 env_id: str | None = None, goal_gate_radius: float = 0.0, residual_settings: Any = None,
+                 goal_bounds: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         if residual and reference is None:
             raise ValueError("a residual policy needs its reference policy")
         self.model = model
@@ -65,6 +66,11 @@ class TrainedPolicy:
         self.files = files
         self.flattener = flattener
         self.goal_gate_radius = float(goal_gate_radius)
+        from agents.rl.residual_family import ResidualSettings
+
+        self.residual_settings = residual_settings if residual_settings is not None else \
+            ResidualSettings(scale=self.scale, goal_gate_radius=self.goal_gate_radius)
+        self.goal_bounds = goal_bounds
 
     def _model_observation(self, observation: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], np.ndarray | None]:
         """Returns (the observation the model sees, a_ref or None) for a raw observation of arrays."""
@@ -89,6 +95,8 @@ class TrainedPolicy:
         if REFERENCE_KEY in observation:
             raise ValueError(f"pass the RAW env observation: {REFERENCE_KEY!r} is computed here")
         observation = {k: np.asarray(v) for k, v in observation.items()}
+        if self.residual and self.residual_settings.stateful:
+            return self._predict_stateful(observation, state, episode_start, deterministic)
         obs, a_ref = self._model_observation(observation)
         action, state = self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
         if self.residual:
@@ -96,13 +104,46 @@ class TrainedPolicy:
             return combine_actions(a_ref, action, self.scale * gate), state
         return np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0), state
 
+    def _predict_stateful(self, observation: dict[str, np.ndarray], state: Any, episode_start: Any,
+                          deterministic: bool) -> tuple[np.ndarray, Any]:
+        """Returns (env action, the episode's controller) for a family whose action depends on the episode's past
+        (:class:`agents.rl.residual_family.EpisodeController`; one observation at a time)."""
+        from agents.rl.residual_family import EpisodeController
+
+        if np.ndim(observation["desired_goal"]) != 1:
+            raise ValueError(f"a {self.residual_settings.family} residual with its episode state (stall gate or held "
+                             "set-point) predicts one observation at a time, not a batch")
+        start = episode_start is None or bool(np.asarray(episode_start).reshape(-1)[0])
+        if start or not isinstance(state, EpisodeController):
+            state = EpisodeController(self.residual_settings, self.reference,
+                                      lambda obs: self._model_action(obs, deterministic), *self.goal_bounds)
+            start = True
+        return state.act(observation, start), state
+
+    def _model_action(self, observation: dict[str, np.ndarray], deterministic: bool) -> np.ndarray:
+        """Returns the model's action for the observation it sees (the Dict before normalisation and flattening)."""
+        obs = observation
+        if self.vec_normalize is not None:
+            obs = self.vec_normalize.normalize_obs(obs)
+        if self.flattener is not None:
+            obs = self.flattener(obs)
+        action, _ = self.model.predict(obs, deterministic=deterministic)
+        return np.asarray(action, dtype=np.float32).reshape(-1)
+
     def diagnostics(self) -> Mapping[str, Any]:
         """Returns the reference's diagnostics for the last ``predict`` (residual runs; empty for pure RL):
         the quantities behind a_ref (:class:`nav_gym.evaluation.policies.Diagnosed`), not behind the residual."""
         return diagnostics_of(self.reference) if self.residual else {}
 
     def residual_action(self, observation: dict[str, np.ndarray], deterministic: bool = True) -> np.ndarray:
-        """Returns the model's own action a_res (residual runs) or action (pure RL) for raw observations."""
+        """Returns the model's own action a_res (residual runs) or action (pure RL) for raw observations.
+
+        A family whose action depends on the episode's past (a stall gate, a held set-point) has no action for an
+        observation alone: ValueError (play it with ``predict``, which keeps the episode's state).
+        """
+        if self.residual and self.residual_settings.stateful:
+            raise ValueError(f"a {self.residual_settings.family} residual with a stall gate or a held set-point depends "
+                             "on the episode's past: use predict(observation, state, episode_start)")
         obs, _ = self._model_observation({k: np.asarray(v) for k, v in observation.items()})
         return np.asarray(self.model.predict(obs, deterministic=deterministic)[0], dtype=np.float32)
 
@@ -147,14 +188,20 @@ def load_trained_policy(path: str | os.PathLike, device: str = "cpu", torch_thre
         raise FileNotFoundError(f"no VecNormalize statistics at {files.vecnormalize!r} (the run used normalize): "
                                 f"{EXPECTED_FILES}")
 
+    from agents.rl.residual_family import ResidualSettings
+
+    settings = ResidualSettings.from_config(config) if residual else None
     env_id = str(config.get("env_id") or make_env_id())
     env = gym.make(env_id, **env_kwargs)
     try:
         observation_space = env.observation_space
+        goal_space = env.observation_space["desired_goal"]
         reference = None
         if residual:
             reference = ReferencePolicy.from_env(env)
-            observation_space = augmented_observation_space(env.observation_space, env.action_space)
+            if settings.family == "velocity":
+                observation_space = augmented_observation_space(env.observation_space, env.action_space,
+                                                                stall_gate=settings.stall_gate is not None)
     finally:
         env.close()
     flattener = ObservationFlattener(observation_space) if config.get("observation") == "flat" else None
@@ -181,4 +228,5 @@ def load_trained_policy(path: str | os.PathLike, device: str = "cpu", torch_thre
     return TrainedPolicy(model, algorithm=algorithm, residual=residual, scale=scale, env_kwargs=env_kwargs,
                          reference=reference, vec_normalize=vec_normalize, config=config, files=files,
                          flattener=flattener, env_id=env_id,
-                         goal_gate_radius=float(config.get("goal_gate_radius", 0.0)))
+                         goal_gate_radius=float(config.get("goal_gate_radius", 0.0)), residual_settings=settings,
+                         goal_bounds=(goal_space.low, goal_space.high))

@@ -32,6 +32,7 @@ import numpy as np
 from gymnasium import spaces
 
 from baselines.reference import ReferencePolicy
+from agents.rl.stall_gate import StallGate, StallGateSettings, stall_observation_spaces
 from nav_gym.evaluation.policies import Policy, diagnostics_of
 from nav_gym.validation import non_negative, positive
 
@@ -62,6 +63,12 @@ def goal_gate(observation: dict[str, np.ndarray], radius: float) -> np.ndarray:
     return np.minimum(1.0, d / radius)
 
 
+def _distance(observation: Mapping[str, np.ndarray]) -> float:
+    """Returns d = |achieved_goal - desired_goal| of one observation."""
+    return float(np.linalg.norm(np.asarray(observation["achieved_goal"], dtype=np.float64)
+                                - np.asarray(observation["desired_goal"], dtype=np.float64)))
+
+
 def combine_actions(reference_action: np.ndarray, residual_action: np.ndarray, scale: float | np.ndarray) -> np.ndarray:
     """Returns clip(a_ref + scale * a_res, -1, 1) as float32 (any matching leading batch axes; ``scale`` may
     carry the goal gate, shape (..., 1))."""
@@ -70,21 +77,27 @@ def combine_actions(reference_action: np.ndarray, residual_action: np.ndarray, s
     return np.clip(a_ref + scale * a_res, -1.0, 1.0).astype(np.float32)
 
 
-def augmented_observation_space(observation_space: spaces.Dict, action_space: spaces.Box) -> spaces.Dict:
-    """Returns the Dict space of the env's observation plus ``reference_action`` (bounds of the action)."""
+def augmented_observation_space(observation_space: spaces.Dict, action_space: spaces.Box,
+                                stall_gate: bool = False) -> spaces.Dict:
+    """Returns the Dict space of the env's observation plus ``reference_action`` (bounds of the action), plus the
+    stall gate's keys with ``stall_gate`` (:mod:`agents.rl.stall_gate`)."""
     if not isinstance(observation_space, spaces.Dict):
         raise TypeError(f"the residual wrapper needs a Dict observation space, got {type(observation_space).__name__}")
     if REFERENCE_KEY in observation_space.spaces:
         raise ValueError(f"the observation already holds a {REFERENCE_KEY!r} key (wrapped twice?)")
     reference_space = spaces.Box(action_space.low.astype(np.float32), action_space.high.astype(np.float32),
                                  dtype=np.float32)
-    return spaces.Dict({**observation_space.spaces, REFERENCE_KEY: reference_space})
+    extra = stall_observation_spaces() if stall_gate else {}
+    return spaces.Dict({**observation_space.spaces, REFERENCE_KEY: reference_space, **extra})
 
 
-def augment_observation(observation: dict[str, np.ndarray], reference_action: np.ndarray) -> dict[str, np.ndarray]:
-    """Returns a new dict: the observation's arrays plus ``reference_action`` (float32)."""
+def augment_observation(observation: dict[str, np.ndarray], reference_action: np.ndarray,
+                        extra: Mapping[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+    """Returns a new dict: the observation's arrays plus ``reference_action`` (float32) and ``extra``'s keys."""
     out = dict(observation)
     out[REFERENCE_KEY] = np.asarray(reference_action, dtype=np.float32)
+    if extra:
+        out.update(extra)
     return out
 
 
@@ -113,12 +126,15 @@ class ResidualActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         reference: any object with the SB3 ``predict`` protocol; default
             ``baselines.ReferencePolicy.from_env(env)``.
         goal_gate_radius: the residual fades out linearly within this distance (m) of the goal (0: never).
+        stall_gate: the settings of a stall gate (:mod:`agents.rl.stall_gate`): the residual acts only once the
+            reference has stalled, and the observation carries the gate; None: no stall gate.
     """
 
     def __init__(self, env: gym.Env, scale: float = DEFAULT_RESIDUAL_SCALE, reference: Policy | None = None,
-                 goal_gate_radius: float = DEFAULT_GOAL_GATE_RADIUS) -> None:
+                 goal_gate_radius: float = DEFAULT_GOAL_GATE_RADIUS,
+                 stall_gate: StallGateSettings | None = None) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, scale=scale, reference=reference,
-                                                 goal_gate_radius=goal_gate_radius)
+                                                 goal_gate_radius=goal_gate_radius, stall_gate=stall_gate)
         gym.Wrapper.__init__(self, env)
         self.scale = positive("scale", scale)
         self.goal_gate_radius = non_negative("goal_gate_radius", goal_gate_radius)  # m; 0: no gate
@@ -127,7 +143,9 @@ class ResidualActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise TypeError(f"the residual wrapper needs a Box action space, got {type(action_space).__name__}")
         if not (np.all(action_space.low == -1.0) and np.all(action_space.high == 1.0)):
             raise ValueError("the residual wrapper needs an action space of [-1, 1]^n")
-        self.observation_space = augmented_observation_space(env.observation_space, action_space)
+        self.stall_gate = None if stall_gate is None else StallGate(stall_gate, self.goal_gate_radius)
+        self.observation_space = augmented_observation_space(env.observation_space, action_space,
+                                                             stall_gate=self.stall_gate is not None)
         self.action_space = spaces.Box(-1.0, 1.0, shape=action_space.shape, dtype=np.float32)
         if reference is None:
             reference = ReferencePolicy.from_env(env)
@@ -162,8 +180,18 @@ class ResidualActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._reference_state = None
         self._applied_action = None
         self._gate = float(goal_gate(observation, self.goal_gate_radius)[0])
+        if self.stall_gate is not None:
+            self.stall_gate.reset(_distance(observation))
         a_ref = self._compute_reference_action(observation, episode_start=True)
-        return augment_observation(observation, a_ref), info
+        return augment_observation(observation, a_ref, self._gate_observation()), info
+
+    def _gate_observation(self) -> dict[str, np.ndarray] | None:
+        return None if self.stall_gate is None else self.stall_gate.observation()
+
+    @property
+    def gate(self) -> float:
+        """Returns the factor the residual is multiplied with at the next step: g(d), times the stall gate's 0 or 1."""
+        return self._gate if self.stall_gate is None else self._gate * self.stall_gate.value
 
     def step(self, action):
         """Returns (augmented observation, reward, terminated, truncated, info) after applying a."""
@@ -175,13 +203,15 @@ class ResidualActionWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if not np.all(np.isfinite(residual)):
             raise ValueError(f"residual action must be finite (no NaN or inf), got {residual}")
         a_ref = self._reference_action
-        applied = combine_actions(a_ref, residual, self.scale * self._gate)
+        applied = combine_actions(a_ref, residual, self.scale * self.gate)
         observation, reward, terminated, truncated, info = self.env.step(applied)
         self._applied_action = applied
         info[APPLIED_ACTION_KEY] = applied
         self._gate = float(goal_gate(observation, self.goal_gate_radius)[0])
+        if self.stall_gate is not None:
+            self.stall_gate.update(_distance(observation))
         next_ref = self._compute_reference_action(observation, episode_start=False)
-        return augment_observation(observation, next_ref), reward, terminated, truncated, info
+        return augment_observation(observation, next_ref, self._gate_observation()), reward, terminated, truncated, info
 
     def diagnostics(self) -> Mapping[str, Any]:
         """Returns the reference's diagnostics for the latest observation, the one a_ref answers

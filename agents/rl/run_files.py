@@ -7,7 +7,14 @@ A run directory written by ``train.py`` holds::
     replay_buffer.pkl                        final replay buffer (SAC/TD3)
     best/best_model.zip, best/vecnormalize.pkl               best model by periodic evaluation
     checkpoints/model_<N>_steps.zip, model_vecnormalize_<N>_steps.pkl, model_replay_buffer_<N>_steps.pkl
-    eval/evaluations.npz, tb/                periodic-evaluation history, TensorBoard logs
+    eval/curve.csv, eval/episodes.csv        periodic evaluation on the validation seeds (agents.training.periodic_evaluation)
+    eval/models/model_<N>_steps.zip          the model of every curve point (N = 0: the reference)
+    selection.json, selection/               the model selection (agents.training.selection): the chosen model and why
+    tb/                                      TensorBoard logs
+
+A run directory given as a policy (:func:`run_files`) means the model that ``selection.json`` chose
+(the reference's step-0 model unless a candidate beat it on the validation seeds), or ``model.zip``
+when the run has no selection; ``<run>/model.zip`` always names the final model.
 
 A saved model is the set (model .zip, VecNormalize statistics, optional replay buffer) that
 :class:`RunFiles` names. Checkpoints are written file by file to a temporary name and renamed
@@ -24,7 +31,7 @@ import os
 import re
 import zipfile
 
-__all__ = ["CONFIG_NAME", "MODEL_NAME", "VECNORMALIZE_NAME", "REPLAY_BUFFER_NAME", "CHECKPOINTS", "BEST", "BEST_MODEL_NAME", "EVAL",
+__all__ = ["SELECTION_NAME", "SELECTION", "selected_model", "CONFIG_NAME", "MODEL_NAME", "VECNORMALIZE_NAME", "REPLAY_BUFFER_NAME", "CHECKPOINTS", "BEST", "BEST_MODEL_NAME", "EVAL",
            "TENSORBOARD", "RUN_MARKERS", "RunFiles", "run_files", "final_files", "checkpoint_files",
            "model_steps", "resume_candidates", "read_config", "describe_unresumable", "holds_run",
            "is_temporary", "EXPECTED_FILES", "default_run_dir"]
@@ -37,6 +44,8 @@ CHECKPOINTS = "checkpoints"
 BEST = "best"
 BEST_MODEL_NAME = "best_model.zip"
 EVAL = "eval"
+SELECTION_NAME = "selection.json"
+SELECTION = "selection"
 TENSORBOARD = "tb"
 RUN_MARKERS = (CONFIG_NAME, MODEL_NAME, CHECKPOINTS, BEST)
 """A directory holding any of these holds a run."""
@@ -91,14 +100,28 @@ def _find_config(model_path: str) -> str | None:
     return None
 
 
+def selected_model(run_dir: str) -> str | None:
+    """Returns the path of the model ``run_dir/selection.json`` chose (agents.training.selection), None without a selection."""
+    path = os.path.join(run_dir, SELECTION_NAME)
+    if not os.path.isfile(path):
+        return None
+    try:
+        with open(path) as handle:
+            chosen = json.load(handle)["chosen"]["model"]
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        raise ValueError(f"{path} cannot be read ({type(error).__name__}: {error}); rerun nav-gym select") from None
+    return os.path.join(run_dir, chosen)
+
+
 def run_files(path: str | os.PathLike) -> RunFiles:
-    """Returns the files of the model at ``path`` (a run directory -> its model.zip, or a model .zip).
+    """Returns the files of the model at ``path`` (a run directory -> the model its selection.json chose, else its
+    model.zip; or a model .zip).
 
     Raises FileNotFoundError (one line, saying what is expected) when the model or config.json is missing.
     """
     path = os.fspath(path)
     if os.path.isdir(path):
-        model = os.path.join(path, MODEL_NAME)
+        model = selected_model(path) or os.path.join(path, MODEL_NAME)
     elif not path.endswith(".zip") and os.path.isfile(path + ".zip"):
         model = path + ".zip"
     else:

@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import nav_gym
+from agents.rl.validation import VALIDATION_SEED
 from agents.training.settings import (TrainSettings, canonical_env, settings_json, settings_of,
                                       train_overrides)
 from nav_gym.cli.settings import env_settings
@@ -75,7 +76,7 @@ class StudyConfig:
     The default study: the iiwa on cluttered, shelf and sparse; residual SAC, pure
     SAC, residual TD3, the reference and its two ablations; 3 training seeds of 1e5 env steps;
     100 held-out episodes per policy; a learning curve from step 0 (``curve_every`` steps, each
-    point ``curve_episodes`` episodes on the training run's own evaluation env, seed + 10000).
+    point ``curve_episodes`` episodes on the training run's own evaluation env, the validation seeds 50000 + i).
     """
 
     robot: str = "kuka_iiwa"
@@ -120,9 +121,9 @@ class StudyConfig:
             integer(name, getattr(self, name), at_least=lowest)
         for seed in self.seeds:
             non_negative_int("seeds", seed)
-            if seed + 10_001 >= self.eval_seed:
-                raise ValueError(f"seeds must be < eval_seed - 10001 = {self.eval_seed - 10_001} (a run's "
-                                 f"evaluation env uses seed + 10000), got {seed}")
+            if seed >= min(VALIDATION_SEED, self.eval_seed) - 1:
+                raise ValueError(f"seeds must be < {min(VALIDATION_SEED, self.eval_seed) - 1} (a run trains below the "
+                                 f"validation seeds, {VALIDATION_SEED} + i, and the held-out ones), got {seed}")
         train_overrides(self.train_args)  # raises ValueError naming train_args for options train does not take
 
     @property

@@ -3,7 +3,7 @@
 Per learned method: the mean over its finished seeds, and the range over seeds shaded (min to
 max). The built-in methods are horizontal lines at their held-out success rate, the reference's
 with its 95 % interval shaded. The curves' points come from each run's own evaluation env
-(seed + 10000, ``curve_episodes`` episodes a point), the lines from the held-out episodes.
+(the validation seeds 50000 + i, ``curve_episodes`` episodes a point), the lines from the held-out episodes.
 """
 
 from __future__ import annotations

@@ -39,15 +39,19 @@ from stable_baselines3.common.callbacks import CallbackList
 from agents.rl import run_files as layout
 from agents.rl.hyperparameters import HYPERPARAMETERS, pure_rl_hyperparameters
 from agents.rl.loading import make_env_id
+from agents.rl.residual_family import RESIDUAL_FAMILIES, ResidualSettings
+from agents.rl.setpoint import SetpointSettings
+from agents.rl.stall_gate import StallGateSettings
+from agents.rl.validation import VALIDATION_EPISODES, VALIDATION_SEED, check_training_seed, validation_seeds
 from agents.training.checkpoints import AtomicCheckpointCallback, atomic_write_json, remove_temporaries, save_checkpoint
 from agents.training.resume import ResumeError, adopt_saved, load_newest, restore_buffer, resume_source, run_config
+from agents.training.selection import select_run
 from agents.training.sb3 import make_callbacks, make_model, make_training_venv, make_vec_normalize
 from agents.training.settings import (OFF_POLICY_ONLY, PPO_ONLY, RUN_FIELDS, TrainSettings, canonical_env,
                                       upgrade_saved_args)
 from agents.training.signals import StopSignals, StopTrainingOnSignal, exit_code
 from nav_gym.cli.settings import CommandError, env_settings
 from nav_gym.envs.config import SCENARIOS, EnvConfig
-from nav_gym.evaluation.runner import DEFAULT_SEED
 from nav_gym.robots import ROBOTS
 from nav_gym.validation import non_negative, non_negative_int, positive, positive_int
 
@@ -78,7 +82,8 @@ def _hyperparameters(args: TrainSettings) -> Any:
     overrides: dict[str, Any] = {}
     for name in ("learning_rate", "gamma", "batch_size", "net_arch", "learning_starts", "buffer_size",
                  "n_steps", "n_epochs", "her", "observation", "n_step_return", "critic_burn_in_until",
-                 "actor_learning_rate_factor"):
+                 "actor_learning_rate_factor", "actor_l2_weight", "actor_q_normalised", "critic_layer_norm",
+                 "warmup_noise_std", "log_std_init"):
         value = getattr(args, name)
         if value is None:
             continue
@@ -123,13 +128,53 @@ def _validate(args: TrainSettings) -> None:
         _option(positive_int, args, name)
     for name in ("eval_freq", "checkpoint_freq"):
         _option(non_negative_int, args, name)
-    highest = args.seed + 10_000 + max(args.eval_episodes, 1)
-    if args.seed < 0 or highest >= DEFAULT_SEED:
-        raise CommandError(f"--seed must be in [0, {DEFAULT_SEED - 10_000 - max(args.eval_episodes, 1) - 1}] so that "
-                           f"training never uses the evaluation seeds (>= {DEFAULT_SEED}), got {args.seed}")
+    if not 0 <= args.select_episodes <= VALIDATION_EPISODES:
+        raise CommandError(f"--select-episodes must be an integer in [0, {VALIDATION_EPISODES}] (the validation "
+                           f"seeds), got {args.select_episodes}")
+    try:
+        check_training_seed(args.seed, args.n_envs)
+    except ValueError as e:
+        raise CommandError(f"--{e}") from None
+    if args.eval_episodes > VALIDATION_EPISODES:
+        raise CommandError(f"--eval-episodes must be an integer in [1, {VALIDATION_EPISODES}] (the validation seeds), "
+                           f"got {args.eval_episodes}")
     if args.residual:
         _option(positive, args, "residual_scale")
         _option(non_negative, args, "goal_gate_radius")
+        residual_settings(args)
+        if (args.stall_gate or args.residual_family != "velocity") and args.her:
+            raise CommandError("--her does not apply with --stall-gate or --residual-family setpoint (a relabelled goal "
+                               "would not match the stored gate or the summed rewards)")
+    elif args.actor_l2_weight or args.actor_q_normalised or args.stall_gate or args.residual_family != "velocity":
+        raise CommandError("--actor-l2-weight, --actor-q-normalised, --stall-gate and --residual-family apply to "
+                           "residual runs only")
+
+
+def residual_settings(args: TrainSettings) -> ResidualSettings:
+    """Returns the run's :class:`agents.rl.residual_family.ResidualSettings` (CommandError naming a bad option)."""
+    if args.residual_family not in RESIDUAL_FAMILIES:
+        raise CommandError(f"--residual-family must be one of {list(RESIDUAL_FAMILIES)}, got {args.residual_family!r}")
+    try:
+        stall = StallGateSettings(window=args.stall_window, min_progress=args.stall_min_progress) \
+            if args.stall_gate else None
+        setpoint = SetpointSettings(radius=args.setpoint_radius, max_offset=args.setpoint_max_offset,
+                                    hold=args.setpoint_hold) if args.residual_family == "setpoint" else None
+        return ResidualSettings(family=args.residual_family, scale=args.residual_scale,
+                                goal_gate_radius=args.goal_gate_radius, stall_gate=stall, setpoint=setpoint)
+    except ValueError as e:
+        raise CommandError(f"--{args.residual_family} residual: {e}") from None
+
+
+def learner_hyperparameters(hp: Any, steps_per_decision: int) -> Any:
+    """Returns the hyperparameters in the learner's steps: for a family with decisions of k control steps the env-step
+    counts (learning_starts, critic_burn_in_until, buffer_size, train_freq) are divided by k (rounded up; train_freq
+    rounded, >= 1) and gamma becomes gamma^k (the semi-MDP's discount); unchanged for k = 1."""
+    k = int(steps_per_decision)
+    if k == 1 or not getattr(hp, "off_policy", False):
+        return hp
+    return dataclasses.replace(hp, gamma=hp.gamma ** k, learning_starts=-(-hp.learning_starts // k),
+                               critic_burn_in_until=-(-hp.critic_burn_in_until // k),
+                               buffer_size=-(-hp.buffer_size // k), train_freq=max(1, round(hp.train_freq / k)))
 
 
 def _option(check: Callable[[str, Any], Any], args: TrainSettings, name: str) -> None:
@@ -189,8 +234,14 @@ def _train(args: TrainSettings, env_kwargs: dict[str, Any], hp: Any, saved_confi
     out_dir = args.out_dir
     resuming = saved_config is not None
     tensorboard_log = os.path.join(out_dir, layout.TENSORBOARD) if args.tensorboard else None
+    settings = residual_settings(args) if args.residual else None
+    k = settings.steps_per_decision if settings is not None else 1
+    learner_hp = learner_hyperparameters(hp, k)
     learner = dict(residual=args.residual, scale=args.residual_scale, observation=observation,
                    goal_gate_radius=args.goal_gate_radius)
+    if settings is not None:
+        learner.update(family=settings.family, stall_gate=settings.stall_gate, setpoint=settings.setpoint,
+                       gamma=hp.gamma)
     venv = make_training_venv(env_kwargs, args.n_envs, args.seed, **learner)
     eval_env = None
     resumed_from = None
@@ -200,19 +251,22 @@ def _train(args: TrainSettings, env_kwargs: dict[str, Any], hp: Any, saved_confi
                                              normalize=normalize,
                                              normalize_reward=hp.normalize_reward, tensorboard_log=tensorboard_log,
                                              verbose=args.verbose)
-            restore_buffer(model, files, max(getattr(hp, "learning_starts", 0), getattr(hp, "batch_size", 0)))
+            restore_buffer(model, files, max(getattr(learner_hp, "learning_starts", 0),
+                                             getattr(learner_hp, "batch_size", 0)))
             resumed_from = files.model
             print(f"resuming {files.model} at {model.num_timesteps} steps")
         else:
             if resuming:
                 print("the run stopped before its first checkpoint: starting it again from step 0 with its settings")
             if normalize:
-                venv = make_vec_normalize(venv, hp.normalize_reward, hp.gamma)
-            model = make_model(args.algo, venv, hp, residual=args.residual, seed=args.seed,
+                venv = make_vec_normalize(venv, hp.normalize_reward, learner_hp.gamma)
+            model = make_model(args.algo, venv, learner_hp, residual=args.residual, seed=args.seed,
                                tensorboard_log=tensorboard_log, verbose=args.verbose)
         if getattr(model, "replay_buffer", None) is not None:
-            hp = dataclasses.replace(hp, buffer_size=int(model.buffer_size))
-        remaining = args.total_timesteps - model.num_timesteps
+            learner_hp = dataclasses.replace(learner_hp, buffer_size=int(model.buffer_size))
+            if k == 1:
+                hp = learner_hp
+        remaining = -(-args.total_timesteps // k) - model.num_timesteps
         if remaining <= 0:
             print(f"the run is at {model.num_timesteps} >= --total-timesteps {args.total_timesteps} steps: "
                   "nothing to train (give a larger --total-timesteps to continue it)")
@@ -221,23 +275,28 @@ def _train(args: TrainSettings, env_kwargs: dict[str, Any], hp: Any, saved_confi
         # The resume has succeeded: from here on the run directory changes.
         os.makedirs(out_dir, exist_ok=True)
         remove_temporaries(out_dir)
+        stale = os.path.join(out_dir, layout.SELECTION_NAME)
+        if os.path.isfile(stale):  # the run goes on: its models change, and the selection is made again at the end
+            os.remove(stale)
         config = run_config(args, env_kwargs, hp, saved_config, resumed_from, same_run, make_env_id())
         config.update(normalize=normalize, observation=observation,
-                      goal_gate_radius=args.goal_gate_radius if args.residual else 0.0)
+                      goal_gate_radius=args.goal_gate_radius if args.residual else 0.0,
+                      residual_family=settings.to_config() if settings is not None else None,
+                      steps_per_decision=k, learner_hyperparameters=dataclasses.asdict(learner_hp))
         atomic_write_json(os.path.join(out_dir, layout.CONFIG_NAME), config)
         print(json.dumps(config, indent=2))
 
         if args.eval_freq > 0:
-            eval_env = make_training_venv(env_kwargs, 1, args.seed + 10_000, **learner)
+            eval_env = make_training_venv(env_kwargs, 1, VALIDATION_SEED, **learner)
             if normalize:
-                eval_env = make_vec_normalize(eval_env, False, hp.gamma, training=False)
+                eval_env = make_vec_normalize(eval_env, False, learner_hp.gamma, training=False)
                 eval_env.obs_rms = venv.obs_rms  # the training statistics, shared (VecNormalize does not sync them)
-        eval_seeds = [args.seed + 10_000 + i for i in range(args.eval_episodes)]
-        callbacks = [make_callbacks(out_dir, eval_env, eval_freq=args.eval_freq, eval_seeds=eval_seeds,
-                                    verbose=args.verbose)]
+        eval_seeds = validation_seeds(args.eval_episodes)
+        callbacks = [make_callbacks(out_dir, eval_env, eval_freq=max(args.eval_freq // k, 1), eval_seeds=eval_seeds,
+                                    verbose=args.verbose, env_steps_per_step=k)]
         if args.checkpoint_freq > 0:
             callbacks.append(AtomicCheckpointCallback(
-                out_dir, max(args.checkpoint_freq // args.n_envs, 1), shield=signals, verbose=args.verbose,
+                out_dir, max(args.checkpoint_freq // (args.n_envs * k), 1), shield=signals, verbose=args.verbose,
                 save_replay_buffer=args.save_replay_buffer and args.checkpoint_replay_buffer))
         callbacks.append(StopTrainingOnSignal(signals))
         try:
@@ -258,6 +317,9 @@ def _train(args: TrainSettings, env_kwargs: dict[str, Any], hp: Any, saved_confi
         with signals.deferred():
             files = save_checkpoint(model, out_dir, final=True, save_replay_buffer=args.save_replay_buffer)
         print(f"done: {model.num_timesteps} steps; saved {files.model}")
+        if args.select_episodes > 0 and args.eval_freq > 0:
+            venv.close()
+            select_run(out_dir, args.select_episodes)
         return 0
     finally:
         for env in (venv, eval_env):

@@ -23,13 +23,15 @@ from stable_baselines3.common.logger import HumanOutputFormat, Logger
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecNormalize
 from torch import nn
 
+from agents.rl.critics import policy_class
 from agents.rl.hyperparameters import (ALGORITHMS, HYPERPARAMETERS, PURE_RL_DEFAULTS, Hyperparameters,
                                        PPOHyperparameters, SACHyperparameters, TD3Hyperparameters, algorithm_class,
                                        pure_rl_hyperparameters)
 from agents.rl.loading import make_env_id
 from agents.rl.observation import FlatObservation
 from agents.rl.relabelling import ReferenceRelabellingHerBuffer
-from agents.rl.residual import DEFAULT_GOAL_GATE_RADIUS, REFERENCE_KEY, ResidualActionWrapper
+from agents.rl.residual import REFERENCE_KEY
+from agents.rl.residual_family import wrap_residual
 from agents.training.periodic_evaluation import PeriodicEvaluation
 from agents.training.signals import ignore_stop_signals
 
@@ -89,13 +91,14 @@ def make_model(algorithm: str, env: VecEnv, hyperparameters: Hyperparameters | N
                               replay_buffer_kwargs=dict(n_sampled_goal=hp.her_n_sampled_goal,
                                                         goal_selection_strategy=hp.her_goal_selection_strategy,
                                                         copy_info_dict=True))
-        policy = "MlpPolicy" if flat else "MultiInputPolicy"
+        policy = policy_class(algorithm, flat, hp.critic_layer_norm)
         model = cls(policy, **hp.algorithm_kwargs(env.action_space.shape[0]), **off_policy, **common)
         hp.initialise(model)
         if residual:
             model.configure_start(warmup_zero_fraction=hp.warmup_zero_fraction, warmup_noise_std=hp.warmup_noise_std,
                                   critic_burn_in_until=hp.critic_burn_in_until,
                                   actor_learning_rate_factor=hp.actor_learning_rate_factor, seed=seed)
+            model.configure_actor_loss(l2_weight=hp.actor_l2_weight, q_normalised=hp.actor_q_normalised)
     else:
         clip_range = _LinearSchedule(hp.clip_range) if hp.clip_range_linear else hp.clip_range
         policy_kwargs = dict(log_std_init=hp.log_std_init, ortho_init=False, activation_fn=nn.ReLU,
@@ -184,41 +187,49 @@ class EpisodeMetricsCallback(BaseCallback):
 
 
 def make_callbacks(out_dir: str, eval_env: VecEnv | None, *, eval_freq: int, eval_seeds: Sequence[int],
-                   verbose: int = 1) -> CallbackList:
+                   verbose: int = 1, save_models: bool = True, env_steps_per_step: int = 1) -> CallbackList:
     """Returns the monitoring callbacks of a training run: episode metrics, and the learning curve (from
-    step 0) to ``out_dir/eval/curve.csv`` with the best model to ``out_dir/best``
+    step 0) to ``out_dir/eval/curve.csv`` with the best model to ``out_dir/best`` and the model of every point
+    to ``out_dir/eval/models`` (``save_models``)
     (:class:`agents.training.periodic_evaluation.PeriodicEvaluation`; ``eval_freq`` in env steps, 0: off).
-    Checkpoints are :class:`agents.training.checkpoints.AtomicCheckpointCallback`'s (agents.training.run adds it).
+    Checkpoints are :class:`agents.training.checkpoints.AtomicCheckpointCallback`'s (agents.training adds it).
     """
     callbacks: list[BaseCallback] = [EpisodeMetricsCallback()]
     if eval_env is not None and eval_freq > 0:
-        callbacks.append(PeriodicEvaluation(eval_env, eval_seeds, eval_freq, out_dir, verbose=verbose))
+        callbacks.append(PeriodicEvaluation(eval_env, eval_seeds, eval_freq, out_dir, verbose=verbose,
+                                            save_models=save_models, env_steps_per_step=env_steps_per_step))
     return CallbackList(callbacks)
 
 
 def learner_env(env: gym.Env, *, residual: bool, scale: float, observation: str,
-                goal_gate_radius: float | None = None) -> gym.Env:
+                goal_gate_radius: float | None = None, family: str = "velocity", stall_gate: Any = None,
+                setpoint: Any = None, gamma: float = 0.99) -> gym.Env:
     """Returns ``env`` as the learner sees it: residual-wrapped (residual runs), then flat (``observation="flat"``).
 
+    ``family`` is the residual's (:data:`agents.rl.residual_family.RESIDUAL_FAMILIES`): ``velocity``, the joint
+    velocity residual of :class:`agents.rl.residual.ResidualActionWrapper` (``scale``, ``goal_gate_radius``,
+    optional ``stall_gate`` settings), or ``setpoint``, the goal offset of
+    :class:`agents.rl.setpoint.SetpointResidualWrapper` (``setpoint`` settings; rewards summed with ``gamma``).
     A module-level function, so ``functools.partial(learner_env, ...)`` can be the ``wrapper_class``
     of ``make_vec_env`` in subprocess workers.
     """
     if residual:
-        env = ResidualActionWrapper(env, scale=scale, goal_gate_radius=DEFAULT_GOAL_GATE_RADIUS
-                                    if goal_gate_radius is None else goal_gate_radius)
+        env = wrap_residual(env, family=family, scale=scale, goal_gate_radius=goal_gate_radius,
+                            stall_gate=stall_gate, setpoint=setpoint, gamma=gamma)
     return FlatObservation(env) if observation == "flat" else env
 
 
 def make_training_venv(env_kwargs: dict, n_envs: int, seed: int, *, residual: bool, scale: float, observation: str,
-                       goal_gate_radius: float) -> VecEnv:
+                       goal_gate_radius: float, **family: Any) -> VecEnv:
     """Returns a VecEnv of ``n_envs`` monitored envs (env i seeded ``seed + i``) as the learner sees them
-    (:func:`learner_env`): a SubprocVecEnv when ``n_envs > 1``, whose workers ignore SIGINT/SIGTERM
-    (the main process stops training and saves, :mod:`agents.training.signals`), else a DummyVecEnv."""
+    (:func:`learner_env`; ``family``: its residual-family arguments): a SubprocVecEnv when ``n_envs > 1``, whose
+    workers ignore SIGINT/SIGTERM (the main process stops training and saves, :mod:`agents.training.signals`), else a
+    DummyVecEnv."""
     in_workers = n_envs > 1
     return make_vec_env(make_env_id(), n_envs=n_envs, seed=seed, env_kwargs=env_kwargs,
                         vec_env_cls=SubprocVecEnv if in_workers else DummyVecEnv, wrapper_class=_worker_env,
                         wrapper_kwargs={"residual": residual, "scale": scale, "observation": observation,
-                                        "goal_gate_radius": goal_gate_radius, "in_worker": in_workers})
+                                        "goal_gate_radius": goal_gate_radius, "in_worker": in_workers, **family})
 
 
 def _worker_env(env: gym.Env, *, in_worker: bool, **learner: Any) -> gym.Env:

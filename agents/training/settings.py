@@ -51,6 +51,22 @@ class TrainSettings:
     goal_gate_radius: float = DEFAULT_GOAL_GATE_RADIUS
     """Residual runs: the residual fades out linearly within this distance (m) of the goal, so the goal stays an
     equilibrium (0: no gate; agents/rl/residual.py)."""
+    residual_family: str = "velocity"
+    """Residual runs: what the learned action changes (agents.rl.residual_family): velocity (a joint-velocity residual
+    on a_ref) or setpoint (an offset of the goal given to the reference, held for --setpoint-hold steps)."""
+    stall_gate: bool = False
+    """velocity residual: the residual acts only once the reference has stalled (agents.rl.stall_gate)."""
+    stall_window: int = 50
+    """Stall gate: W, the control steps over which progress is measured."""
+    stall_min_progress: float = 0.01
+    """Stall gate: epsilon (m), the progress over W steps at or below which the reference has stalled."""
+    setpoint_radius: float = 0.3
+    """setpoint residual: r (m), the offset fades out linearly within r of the goal."""
+    setpoint_max_offset: float = 0.2
+    """setpoint residual: delta_max (m) < r, the largest offset of the goal."""
+    setpoint_hold: int = 5
+    """setpoint residual: k, control steps each offset is held (the learner counts decisions; its step counts and
+    gamma are converted: agents/training/run.py)."""
     scenario: str = EnvConfig.scenario
     """Scenario of the environment (nav_gym.envs.config.SCENARIOS)."""
     robot: str = EnvConfig.robot
@@ -64,19 +80,36 @@ class TrainSettings:
     n_envs: int = 1
     """Parallel envs: SubprocVecEnv when > 1, DummyVecEnv when 1."""
     seed: int = 0
-    """Seed of the model and of the training envs (env i gets seed + i; the eval env seed + 10000); kept below
-    nav_gym.evaluation.evaluator.DEFAULT_SEED - 10001 so training never meets the evaluation suite's seeds."""
+    """Seed of the model and of the training envs (env i gets seed + i); kept below the validation seeds
+    (agents.rl.validation.VALIDATION_SEED - n_envs), so training never meets the validation or held-out seeds."""
     out_dir: str | None = None
     """Run directory (default runs/<algo>_<residual|pure>_<scenario>_<robot>_seed<seed>; with --resume, the resumed run's)."""
     eval_freq: int = 10_000
-    """Evaluate at step 0 and every this many env steps on a separate env (curve in eval/curve.csv); keep the
-    best model, never worse than the step-0 policy (0: never)."""
-    eval_episodes: int = 20
-    """Episodes per periodic evaluation (the same seeds each time: seed + 10000 + i)."""
+    """Evaluate at step 0 and every this many env steps on a separate env (curve in eval/curve.csv, episodes in
+    eval/episodes.csv, the model of each point in eval/models/); keep the best model, never worse than the step-0
+    policy (0: never)."""
+    eval_episodes: int = 50
+    """Episodes per periodic evaluation: the first this many validation seeds (agents.rl.validation: 50000 + i), the
+    same each time."""
+    select_episodes: int = 200
+    """After training, choose the shipped model on this many validation episodes (agents.training.selection: the candidate
+    that beats the step-0 model, the reference, by a one-sided exact McNemar test, else the reference; needs
+    --eval-freq > 0, whose points are the candidates); written to selection.json, which nav-gym evaluate --policy
+    <run dir> follows (0: no selection, the run directory means model.zip)."""
     checkpoint_freq: int = 50_000
     """Save a checkpoint every this many env steps (0: never)."""
     actor_learning_rate_factor: float | None = None
     """SAC/TD3 residual runs: override the actor's learning rate as a fraction of --learning-rate."""
+    actor_l2_weight: float | None = None
+    """SAC/TD3 residual runs: override the weight of mean(a_res^2) in the actor loss (agents.rl.regularised_actor)."""
+    actor_q_normalised: tyro.conf.DisallowNone[bool | None] = None
+    """SAC/TD3 residual runs: divide the actor's Q term by mean |Q| of the batch (TD3+BC's normalisation)."""
+    critic_layer_norm: tyro.conf.DisallowNone[bool | None] = None
+    """SAC/TD3: LayerNorm after every hidden layer of the critics (agents.rl.critics)."""
+    warmup_noise_std: float | None = None
+    """SAC/TD3 residual runs: override the std of the Gaussian warm-up residual (residual units)."""
+    log_std_init: float | None = None
+    """SAC/PPO: override the initial log std of the policy's Gaussian."""
     critic_burn_in_until: int | None = None
     """SAC/TD3: override the env step until which only the critic learns (actor and entropy coefficient frozen)."""
     observation: str | None = None
@@ -121,15 +154,19 @@ class TrainSettings:
     """SB3 verbosity (0, 1, 2)."""
 
 
-RUN_FIELDS = ("algo", "residual", "residual_scale", "goal_gate_radius", "scenario", "robot", "max_episode_steps",
+RUN_FIELDS = ("algo", "residual", "residual_scale", "goal_gate_radius", "residual_family", "stall_gate", "stall_window",
+              "stall_min_progress", "setpoint_radius", "setpoint_max_offset", "setpoint_hold", "warmup_noise_std",
+              "log_std_init", "scenario", "robot", "max_episode_steps",
               "env",
               "n_envs", "normalize", "her", "observation", "n_step_return", "critic_burn_in_until",
-              "actor_learning_rate_factor", "learning_rate",
+              "actor_learning_rate_factor", "actor_l2_weight", "actor_q_normalised", "critic_layer_norm",
+              "learning_rate",
               "gamma", "batch_size", "net_arch", "learning_starts", "buffer_size", "n_steps", "n_epochs")
 """Fields that define a run: on --resume they must equal the saved run's (or be left at their defaults)."""
 
 OFF_POLICY_ONLY = ("learning_starts", "buffer_size", "her", "observation", "n_step_return", "critic_burn_in_until",
-                    "actor_learning_rate_factor")
+                    "actor_learning_rate_factor", "actor_l2_weight", "actor_q_normalised", "critic_layer_norm",
+                    "warmup_noise_std")
 PPO_ONLY = ("n_steps", "n_epochs")
 """Hyperparameter overrides that apply to SAC and TD3 only, to PPO only."""
 

@@ -40,7 +40,8 @@ class Evaluate:
 
     policy: str = "reference"
     """A built-in policy (nav_gym.evaluation.policies.POLICY_ENTRY_POINTS: reference, its ablations) or the path of a saved
-    model."""
+    model: a run directory means the model its selection.json chose on the validation seeds (the reference's
+    step-0 model unless a candidate beat it; agents/training/selection.py), <run>/model.zip the final model."""
     scenario: Annotated[tuple[str, ...] | None, tyro.conf.arg(metavar="SCENARIO [SCENARIO ...]")] = None
     """One or more scenarios (nav_gym.envs.config.SCENARIOS), or all (default: a saved model's own scenario, else
     sparse cluttered shelf)."""

@@ -5,6 +5,10 @@
   It stays inside [0, 1] and keeps close to nominal coverage at the small episode counts and
   extreme rates (0/n, n/n) of robot evaluations, where the Wald interval collapses to a point
   (Brown, Cai and DasGupta, Statistical Science 16 (2001)).
+* :func:`exact_mcnemar` for a paired comparison of two policies on the same episodes: the exact
+  (binomial) McNemar test on the discordant pairs (McNemar, Psychometrika 12 (1947) 153-157; exact
+  form: ``scipy.stats.binomtest(gains, gains + losses, 0.5)``), which stays valid at the few
+  discordant episodes of a 100-200 episode suite, where the chi-squared form does not.
 * :func:`bootstrap_mean_interval` for means (time to goal, path length, ...): the percentile
   bootstrap (B. Efron and R. Tibshirani, "An Introduction to the Bootstrap" (1993), Sec. 13.3),
   ``scipy.stats.bootstrap(..., method="percentile")``.
@@ -21,7 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy import stats
 
-__all__ = ["wilson_interval", "bootstrap_mean_interval"]
+__all__ = ["wilson_interval", "bootstrap_mean_interval", "exact_mcnemar"]
 
 
 def _check_confidence(confidence: float) -> float:
@@ -75,3 +79,22 @@ def bootstrap_mean_interval(
         rng=np.random.default_rng(rng), vectorized=True,
     )
     return mean, float(result.confidence_interval.low), float(result.confidence_interval.high)
+
+
+def exact_mcnemar(gains: int, losses: int, alternative: str = "two-sided") -> float:
+    """Returns the exact McNemar p-value of ``gains`` episodes won and ``losses`` lost by A against B (same episodes).
+
+    Under the null hypothesis that A and B succeed equally often, each of the n = gains + losses discordant
+    episodes is a gain with probability 1/2: p = binomtest(gains, n, 0.5, alternative). ``alternative`` is
+    "two-sided", "greater" (A better than B) or "less". With no discordant episode nothing separates the two:
+    p = 1. Raises ValueError naming the argument for negative counts or another alternative.
+    """
+    if alternative not in ("two-sided", "greater", "less"):
+        raise ValueError(f"alternative must be 'two-sided', 'greater' or 'less', got {alternative!r}")
+    for name, value in (("gains", gains), ("losses", losses)):
+        if int(value) != value or value < 0:
+            raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
+    n = int(gains) + int(losses)
+    if n == 0:
+        return 1.0
+    return float(stats.binomtest(int(gains), n, 0.5, alternative=alternative).pvalue)

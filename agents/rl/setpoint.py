@@ -1,0 +1,170 @@
+"""The set-point residual: the learned action offsets the goal that the reference is given, held for k control steps.
+
+With x* the goal, x_e the end-effector, d = |x_e - x*| and the action a in [-1, 1]^3,
+
+    delta = delta_max * a / max(1, |a|),      |delta| <= delta_max < r,
+    x_sub = x* + g(d) delta,                  g(d) = min(1, d / r),
+
+and the unchanged reference (the paper's navigation-function controller, ``baselines.ReferencePolicy``)
+is given the observation with ``desired_goal`` = x_sub (clipped into the goal space's bounds) at each of
+the next k control steps (g is recomputed from each step's d; delta is held). This follows learned
+guidance of reactive planners (Meijer et al. 2024, escaping local minima) and learned waypoints over a
+model-based controller (Bansal et al. 2019). What it keeps by construction:
+
+* a = 0 gives x_sub = x*: the reference exactly, step by step (tests/test_residual_families.py, episode by episode);
+* x* stays the only fixed point: a reference that settles at its goal x_sub would need d = g(d)|delta|,
+  but g(d)|delta| <= (d / r) delta_max < d for d < r and <= delta_max < r <= d otherwise;
+* the reference's sensor-based obstacle avoidance stays active: the offset only moves the attractor.
+
+A decision lasts k control steps (a semi-MDP; Sutton, Precup and Singh 1999): :class:`SetpointResidualWrapper`
+returns the discounted sum sum_{i<k} gamma^i r_i of the k rewards, and the learner discounts by gamma^k
+(:func:`decision_gamma`). An episode that ends inside the k steps returns at once with its partial sum
+(a truncation inside a hold is then bootstrapped by gamma^k, not gamma^j: an approximation for that one
+transition per episode). Its observation is the env's own (the true goal); ``info["setpoint_steps"]``
+is the number of control steps the decision took and ``info["subgoal"]`` the last x_sub.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from nav_gym.evaluation.policies import Policy, diagnostics_of
+
+__all__ = ["SetpointSettings", "SetpointResidualWrapper", "subgoal", "offset", "decision_gamma", "SETPOINT_DIM"]
+
+SETPOINT_DIM = 3
+"""The set-point residual is a Cartesian offset of the goal."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SetpointSettings:
+    """r, delta_max and k of the set-point residual (module docstring); validated here."""
+
+    radius: float = 0.3
+    """r (m): the offset fades out linearly within this distance of the goal."""
+    max_offset: float = 0.2
+    """delta_max (m): the largest offset, < r."""
+    hold: int = 5
+    """k: control steps each offset is held (one decision per k steps)."""
+
+    def __post_init__(self) -> None:
+        for name in ("radius", "max_offset"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+                    or not 0.0 < value <= 2.0:
+                raise ValueError(f"setpoint {name} must be in (0, 2] m, got {value!r}")
+        if not self.max_offset < self.radius:
+            raise ValueError(f"setpoint max_offset must be < radius (so x* stays the only fixed point), got "
+                             f"max_offset={self.max_offset!r} >= radius={self.radius!r}")
+        if isinstance(self.hold, bool) or not isinstance(self.hold, int) or not 1 <= self.hold <= 250:
+            raise ValueError(f"setpoint hold must be an integer in [1, 250] control steps, got {self.hold!r}")
+
+
+def decision_gamma(gamma: float, hold: int) -> float:
+    """Returns the discount of one decision of ``hold`` control steps: gamma^hold."""
+    return float(gamma) ** int(hold)
+
+
+def offset(action: np.ndarray, max_offset: float) -> np.ndarray:
+    """Returns delta = max_offset * a / max(1, |a|) (float64, last axis the 3 coordinates)."""
+    a = np.asarray(action, dtype=np.float64)
+    norm = np.linalg.norm(a, axis=-1, keepdims=True)
+    return max_offset * a / np.maximum(1.0, norm)
+
+
+def subgoal(observation: Mapping[str, np.ndarray], delta: np.ndarray, radius: float, low: np.ndarray,
+            high: np.ndarray) -> np.ndarray:
+    """Returns x_sub = clip(x* + min(1, d / r) delta, low, high) for one observation (float32)."""
+    goal = np.asarray(observation["desired_goal"], dtype=np.float64)
+    d = float(np.linalg.norm(np.asarray(observation["achieved_goal"], dtype=np.float64) - goal))
+    return np.clip(goal + min(1.0, d / radius) * delta, low, high).astype(np.float32)
+
+
+class SetpointResidualWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """The set-point residual's semi-MDP: action a in [-1, 1]^3, k control steps of the reference towards x_sub.
+
+    Args:
+        env: an environment with the goal-conditioned Dict observation and a Box(-1, 1) action.
+        settings: r, delta_max, k.
+        gamma: the per-control-step discount of the reward sum (the learner's is gamma^k).
+        reference: any object with the SB3 ``predict`` protocol; default ``baselines.ReferencePolicy.from_env(env)``.
+    """
+
+    def __init__(self, env: gym.Env, settings: SetpointSettings = SetpointSettings(), gamma: float = 0.99,
+                 reference: Policy | None = None) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self, settings=settings, gamma=gamma, reference=reference)
+        gym.Wrapper.__init__(self, env)
+        if not isinstance(env.observation_space, spaces.Dict) or "desired_goal" not in env.observation_space.spaces:
+            raise TypeError("the set-point residual needs the goal-conditioned Dict observation")
+        if not (isinstance(gamma, (int, float)) and 0.0 < gamma <= 1.0):
+            raise ValueError(f"gamma must be in (0, 1], got {gamma!r}")
+        self.settings = settings
+        self.gamma = float(gamma)
+        goal_space = env.observation_space["desired_goal"]
+        self._low = goal_space.low.astype(np.float64)
+        self._high = goal_space.high.astype(np.float64)
+        self.action_space = spaces.Box(-1.0, 1.0, (SETPOINT_DIM,), np.float32)
+        if reference is None:
+            from baselines.reference import ReferencePolicy  # imported here, on first use
+
+            reference = ReferencePolicy.from_env(env)
+        self.reference = reference
+        self._observation: dict[str, np.ndarray] | None = None
+        self.last_subgoal: np.ndarray | None = None
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Returns (observation, info) of a new episode (the env's own)."""
+        observation, info = self.env.reset(seed=seed, options=options)
+        self._observation = observation
+        self.last_subgoal = None
+        return observation, info
+
+    def reference_action(self, observation: Mapping[str, np.ndarray], x_sub: np.ndarray) -> np.ndarray:
+        """Returns the reference's action for ``observation`` with its goal replaced by ``x_sub`` (clipped to [-1, 1])."""
+        guided = dict(observation)
+        guided["desired_goal"] = x_sub
+        action, _ = self.reference.predict(guided, deterministic=True)
+        return np.clip(np.asarray(action, dtype=np.float32).reshape(self.env.action_space.shape), -1.0, 1.0)
+
+    def step(self, action):
+        """Runs up to k control steps towards x_sub; returns (observation, discounted reward sum, terminated,
+        truncated, info of the last step plus ``setpoint_steps`` and ``subgoal``)."""
+        if self._observation is None:
+            raise RuntimeError("call reset() before step()")
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != self.action_space.shape or not np.all(np.isfinite(a)):
+            raise ValueError(f"set-point action must be finite with shape {self.action_space.shape}, got {a!r}")
+        delta = offset(a, self.settings.max_offset)
+        total, discount = 0.0, 1.0
+        observation = self._observation
+        terminated = truncated = False
+        info: dict[str, Any] = {}
+        steps = 0
+        for steps in range(1, self.settings.hold + 1):
+            x_sub = subgoal(observation, delta, self.settings.radius, self._low, self._high)
+            observation, reward, terminated, truncated, info = self.env.step(self.reference_action(observation, x_sub))
+            total += discount * float(reward)
+            discount *= self.gamma
+            self.last_subgoal = x_sub
+            if terminated or truncated:
+                break
+        self._observation = observation
+        info = dict(info)
+        info["setpoint_steps"] = steps
+        info["subgoal"] = self.last_subgoal
+        return observation, total, terminated, truncated, info
+
+    def diagnostics(self) -> Mapping[str, Any]:
+        """Returns the reference's diagnostics for its latest action (:class:`nav_gym.evaluation.policies.Diagnosed`)."""
+        return diagnostics_of(self.reference)
+
+    def compute_reward(self, achieved_goal, desired_goal, info):
+        """Returns the env's reward for (batches of) goals (per control step)."""
+        return self.env.get_wrapper_attr("compute_reward")(achieved_goal, desired_goal, info)
