@@ -19,6 +19,7 @@ when they run, so ``nav-gym evaluate`` and ``--help`` do not.
 from __future__ import annotations
 
 import dataclasses
+import os
 import sys
 from collections.abc import Sequence
 from typing import ClassVar
@@ -27,7 +28,7 @@ import tyro
 
 from agents.rl.validation import VALIDATION_EPISODES
 from agents.study.compare import Compare
-from agents.training.selection import ALPHA
+from agents.training.selection import ALPHA, select_run
 from agents.training.settings import TrainSettings
 from nav_gym.cli import Bench, CommandError, Evaluate, run_commands
 
@@ -64,10 +65,6 @@ class Select:
 
     def run(self, process: bool = False) -> int:
         """Plays the candidates and writes selection.json (:func:`agents.training.selection.select_run`)."""
-        import os
-
-        from agents.training.selection import select_run
-
         if not 1 <= self.episodes <= VALIDATION_EPISODES:
             raise CommandError(f"--episodes must be an integer in [1, {VALIDATION_EPISODES}] (the validation seeds), "
                                f"got {self.episodes}")

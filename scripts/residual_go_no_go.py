@@ -16,8 +16,7 @@ the same held-out episodes (seeds 100000 + i), with ``nav-gym evaluate``'s own o
 
 Paths in the results are relative to ``--out``; the env id, the git commit and the command are recorded.
 
-    python scripts/residual_go_no_go.py runs/v2/cluttered/seed0 runs/v2/cluttered/seed1 --scenario cluttered \\
-        --out results/residual_go_no_go/cluttered
+    python scripts/residual_go_no_go.py RUN_DIR [RUN_DIR ...] --scenario cluttered --out OUT_DIR
 """
 
 from __future__ import annotations
@@ -38,8 +37,9 @@ class Args:
 
     runs: tyro.conf.Positional[tuple[Path, ...]]
     """Run directories of one recipe and scenario (one per training seed)."""
+    out: Path
+    """Output folder (the evaluations and summary.json)."""
     scenario: str = "cluttered"
-    out: Path = Path("results/residual_go_no_go")
     episodes: int = 100
     """Held-out episodes per evaluation (seeds 100000 + i)."""
     workers: int = 1

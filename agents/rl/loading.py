@@ -20,6 +20,7 @@ import numpy as np
 import nav_gym
 from agents.rl.observation import ObservationFlattener
 from agents.rl.residual import REFERENCE_KEY, augment_observation, augmented_observation_space, combine_actions, goal_gate
+from agents.rl.residual_family import EpisodeController, ResidualSettings
 from agents.rl.run_files import EXPECTED_FILES, RunFiles, run_files
 from baselines.reference import ReferencePolicy
 from nav_gym.evaluation.policies import diagnostics_of
@@ -66,8 +67,6 @@ class TrainedPolicy:
         self.files = files
         self.flattener = flattener
         self.goal_gate_radius = float(goal_gate_radius)
-        from agents.rl.residual_family import ResidualSettings
-
         self.residual_settings = residual_settings if residual_settings is not None else \
             ResidualSettings(scale=self.scale, goal_gate_radius=self.goal_gate_radius)
         self.goal_bounds = goal_bounds
@@ -108,8 +107,6 @@ class TrainedPolicy:
                           deterministic: bool) -> tuple[np.ndarray, Any]:
         """Returns (env action, the episode's controller) for a family whose action depends on the episode's past
         (:class:`agents.rl.residual_family.EpisodeController`; one observation at a time)."""
-        from agents.rl.residual_family import EpisodeController
-
         if np.ndim(observation["desired_goal"]) != 1:
             raise ValueError(f"a {self.residual_settings.family} residual with its episode state (stall gate or held "
                              "set-point) predicts one observation at a time, not a batch")
@@ -187,8 +184,6 @@ def load_trained_policy(path: str | os.PathLike, device: str = "cpu", torch_thre
     if normalize and not os.path.isfile(files.vecnormalize):
         raise FileNotFoundError(f"no VecNormalize statistics at {files.vecnormalize!r} (the run used normalize): "
                                 f"{EXPECTED_FILES}")
-
-    from agents.rl.residual_family import ResidualSettings
 
     settings = ResidualSettings.from_config(config) if residual else None
     env_id = str(config.get("env_id") or make_env_id())

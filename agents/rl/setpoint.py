@@ -27,7 +27,6 @@ is the number of control steps the decision took and ``info["subgoal"]`` the las
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -35,7 +34,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from baselines.reference import ReferencePolicy
 from nav_gym.evaluation.policies import Policy, diagnostics_of
+from nav_gym.validation import fraction, integer, number
 
 __all__ = ["SetpointSettings", "SetpointResidualWrapper", "subgoal", "offset", "decision_gamma", "SETPOINT_DIM"]
 
@@ -56,15 +57,11 @@ class SetpointSettings:
 
     def __post_init__(self) -> None:
         for name in ("radius", "max_offset"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
-                    or not 0.0 < value <= 2.0:
-                raise ValueError(f"setpoint {name} must be in (0, 2] m, got {value!r}")
+            number(f"setpoint {name} (m)", getattr(self, name), above=0, at_most=2)
+        integer("setpoint hold (control steps)", self.hold, at_least=1, at_most=250)
         if not self.max_offset < self.radius:
             raise ValueError(f"setpoint max_offset must be < radius (so x* stays the only fixed point), got "
                              f"max_offset={self.max_offset!r} >= radius={self.radius!r}")
-        if isinstance(self.hold, bool) or not isinstance(self.hold, int) or not 1 <= self.hold <= 250:
-            raise ValueError(f"setpoint hold must be an integer in [1, 250] control steps, got {self.hold!r}")
 
 
 def decision_gamma(gamma: float, hold: int) -> float:
@@ -103,17 +100,13 @@ class SetpointResidualWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.Wrapper.__init__(self, env)
         if not isinstance(env.observation_space, spaces.Dict) or "desired_goal" not in env.observation_space.spaces:
             raise TypeError("the set-point residual needs the goal-conditioned Dict observation")
-        if not (isinstance(gamma, (int, float)) and 0.0 < gamma <= 1.0):
-            raise ValueError(f"gamma must be in (0, 1], got {gamma!r}")
         self.settings = settings
-        self.gamma = float(gamma)
+        self.gamma = fraction("gamma", gamma)
         goal_space = env.observation_space["desired_goal"]
         self._low = goal_space.low.astype(np.float64)
         self._high = goal_space.high.astype(np.float64)
         self.action_space = spaces.Box(-1.0, 1.0, (SETPOINT_DIM,), np.float32)
         if reference is None:
-            from baselines.reference import ReferencePolicy  # imported here, on first use
-
             reference = ReferencePolicy.from_env(env)
         self.reference = reference
         self._observation: dict[str, np.ndarray] | None = None

@@ -22,10 +22,11 @@ from __future__ import annotations
 
 import collections
 import dataclasses
-import math
 
 import numpy as np
 from gymnasium import spaces
+
+from nav_gym.validation import integer, number
 
 __all__ = ["StallGateSettings", "StallGate", "STALL_GATE_KEY", "STALL_PROGRESS_KEY", "PROGRESS_SCALE",
            "stall_observation_spaces"]
@@ -47,11 +48,8 @@ class StallGateSettings:
     """epsilon (m): the reference has stalled when d fell by at most this much over the window."""
 
     def __post_init__(self) -> None:
-        if isinstance(self.window, bool) or not isinstance(self.window, int) or not 1 <= self.window <= 10_000:
-            raise ValueError(f"stall window must be an integer in [1, 10000] control steps, got {self.window!r}")
-        if isinstance(self.min_progress, bool) or not isinstance(self.min_progress, (int, float)) \
-                or not math.isfinite(self.min_progress) or not 0.0 <= self.min_progress <= 1.0:
-            raise ValueError(f"stall min_progress must be in [0, 1] m, got {self.min_progress!r}")
+        integer("stall window (control steps)", self.window, at_least=1, at_most=10_000)
+        number("stall min_progress (m)", self.min_progress, at_least=0, at_most=1)
 
 
 def stall_observation_spaces() -> dict[str, spaces.Box]:

@@ -13,7 +13,8 @@ Three disjoint seed ranges keep selection honest:
 
 from __future__ import annotations
 
-from nav_gym.evaluation import DEFAULT_SEED
+from nav_gym.evaluation.runner import DEFAULT_SEED
+from nav_gym.validation import integer
 
 __all__ = ["VALIDATION_SEED", "VALIDATION_EPISODES", "validation_seeds", "check_training_seed"]
 
@@ -28,8 +29,7 @@ assert VALIDATION_SEED + VALIDATION_EPISODES <= DEFAULT_SEED  # the ranges are d
 
 def validation_seeds(episodes: int = VALIDATION_EPISODES, first: int = VALIDATION_SEED) -> list[int]:
     """Returns the reset seeds of ``episodes`` validation episodes (``first`` + i)."""
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-        raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
+    integer("episodes", episodes, at_least=1)
     return [first + i for i in range(episodes)]
 
 

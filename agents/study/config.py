@@ -167,6 +167,8 @@ def train_settings(config: StudyConfig, name: str, method: Method, seed: int) ->
         seed=seed, eval_freq=config.curve_every, eval_episodes=config.curve_episodes,
         # A study keeps what it reports: no checkpoints, no replay buffer, no TensorBoard logs.
         checkpoint_freq=0, save_replay_buffer=False, tensorboard=False, progress_bar=False,
+        # It reports the final model on held-out seeds: no model selection on the validation seeds.
+        select_episodes=0,
         # The buffer never holds more than timesteps transitions: that size trains identically, in less memory.
         buffer_size=min(HYPERPARAMETERS[str(method.algo)]().buffer_size, config.timesteps))
     overrides = train_overrides(config.train_args)
@@ -227,12 +229,16 @@ def append_event(path: Path, event: dict[str, Any]) -> None:
         f.write(json.dumps(event) + "\n")
 
 
+POST_TRAINING_FIELDS = ("select_episodes",)
+"""Train settings that act after the final model is saved, so they do not make two runs different."""
+
+
 def comparable(spec: Any) -> Any:
     """Returns a task spec as JSON types, a spec recorded with ``train_argv`` (the run's ``nav-gym train``
     arguments, as studies recorded them before they recorded the settings) with the settings those ask for
     instead (:func:`agents.training.settings.settings_of`), so that it compares equal to a planned spec with
     the same settings, whatever their spelling (``--env-kwargs '{}'`` before ``--env KEY=VALUE``, options in
-    another order)."""
+    another order), and without :data:`POST_TRAINING_FIELDS`."""
     spec = json.loads(json.dumps(spec))
     if isinstance(spec, dict) and isinstance(spec.get("train_argv"), list):
         try:
@@ -242,6 +248,10 @@ def comparable(spec: Any) -> Any:
             return spec
         spec = {("train" if key == "train_argv" else key): (settings if key == "train_argv" else value)
                 for key, value in spec.items()}
+    if isinstance(spec, dict) and isinstance(spec.get("train"), dict):
+        # What happens after training (the model selection on the validation seeds) does not change the run the
+        # study evaluates (its final model.zip): it does not make two runs different.
+        spec["train"] = {k: v for k, v in spec["train"].items() if k not in POST_TRAINING_FIELDS}
     return spec
 
 

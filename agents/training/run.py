@@ -45,8 +45,8 @@ from agents.rl.stall_gate import StallGateSettings
 from agents.rl.validation import VALIDATION_EPISODES, VALIDATION_SEED, check_training_seed, validation_seeds
 from agents.training.checkpoints import AtomicCheckpointCallback, atomic_write_json, remove_temporaries, save_checkpoint
 from agents.training.resume import ResumeError, adopt_saved, load_newest, restore_buffer, resume_source, run_config
-from agents.training.selection import select_run
 from agents.training.sb3 import make_callbacks, make_model, make_training_venv, make_vec_normalize
+from agents.training.selection import select_run
 from agents.training.settings import (OFF_POLICY_ONLY, PPO_ONLY, RUN_FIELDS, TrainSettings, canonical_env,
                                       upgrade_saved_args)
 from agents.training.signals import StopSignals, StopTrainingOnSignal, exit_code
@@ -317,7 +317,7 @@ def _train(args: TrainSettings, env_kwargs: dict[str, Any], hp: Any, saved_confi
         with signals.deferred():
             files = save_checkpoint(model, out_dir, final=True, save_replay_buffer=args.save_replay_buffer)
         print(f"done: {model.num_timesteps} steps; saved {files.model}")
-        if args.select_episodes > 0 and args.eval_freq > 0:
+        if args.residual and args.select_episodes > 0 and args.eval_freq > 0:
             venv.close()
             select_run(out_dir, args.select_episodes)
         return 0

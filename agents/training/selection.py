@@ -29,15 +29,21 @@ from __future__ import annotations
 import csv
 import dataclasses
 import datetime
+import json
 import os
 import re
 from collections.abc import Callable, Sequence
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
+from agents.rl.loading import load_trained_policy
 from agents.rl.run_files import CONFIG_NAME, MODEL_NAME, SELECTION, SELECTION_NAME, model_steps
 from agents.rl.validation import VALIDATION_EPISODES, VALIDATION_SEED, validation_seeds
+from nav_gym.evaluation.episode import run_episode
+from nav_gym.reporting import write_json
+from nav_gym.reporting.statistics import exact_mcnemar, wilson_interval
 
 __all__ = ["ALPHA", "COLLISION_MARGIN", "Outcomes", "Verdict", "choose", "candidate_models", "select_run"]
 
@@ -85,8 +91,6 @@ def _verdict(candidate: Outcomes, reference: Outcomes, threshold: float, collisi
         raise ValueError(f"candidate at {candidate.steps} steps was played on other seeds than the reference")
     ours, theirs = np.asarray(candidate.success), np.asarray(reference.success)
     gains, losses = int(np.sum(ours & ~theirs)), int(np.sum(~ours & theirs))
-    from nav_gym.reporting.statistics import exact_mcnemar
-
     p = exact_mcnemar(gains, losses, alternative="greater")
     qualifies = p < threshold and candidate.collision_rate <= reference.collision_rate + collision_margin + 1e-12
     return Verdict(candidate, gains, losses, p, qualifies)
@@ -131,8 +135,6 @@ def _final_steps(run_dir: str) -> int | None:
     final = os.path.join(run_dir, MODEL_NAME)
     if not os.path.isfile(final):
         return None
-    import json
-
     with open(os.path.join(run_dir, CONFIG_NAME)) as f:
         k = int(json.load(f).get("steps_per_decision", 1))
     return model_steps(final) * k
@@ -151,11 +153,6 @@ def _read_outcomes(path: str, steps: int, model: str, seeds: Sequence[int]) -> O
 
 def _play(model: str, seeds: Sequence[int], path: str, progress: Callable[[str], None]) -> None:
     """Plays the model on every seed missing from ``path``, appending one row per episode."""
-    import gymnasium as gym
-
-    from agents.rl.loading import load_trained_policy
-    from nav_gym.evaluation.episode import run_episode
-
     done: set[int] = set()
     if os.path.isfile(path):
         with open(path, newline="") as f:
@@ -182,8 +179,6 @@ def _play(model: str, seeds: Sequence[int], path: str, progress: Callable[[str],
 
 
 def _figures(outcomes: Outcomes) -> dict[str, Any]:
-    from nav_gym.reporting.statistics import wilson_interval
-
     n = len(outcomes.seeds)
     s, c = int(np.sum(outcomes.success)), int(np.sum(outcomes.collision))
     return {"steps": outcomes.steps, "model": outcomes.model, "episodes": n, "successes": s, "collisions": c,
@@ -234,9 +229,7 @@ def select_run(run_dir: str, episodes: int = VALIDATION_EPISODES, alpha: float =
         "final": None if final is None else relative(final),
         "selected_at": datetime.datetime.now().isoformat(timespec="seconds"),
     }
-    from agents.training.checkpoints import atomic_write_json
-
-    atomic_write_json(os.path.join(run_dir, SELECTION_NAME), selection)
+    write_json(selection, os.path.join(run_dir, SELECTION_NAME))  # atomic
     progress(f"{run_dir}: {reason}")
     return selection
 

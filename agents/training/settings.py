@@ -92,7 +92,7 @@ class TrainSettings:
     """Episodes per periodic evaluation: the first this many validation seeds (agents.rl.validation: 50000 + i), the
     same each time."""
     select_episodes: int = 200
-    """After training, choose the shipped model on this many validation episodes (agents.training.selection: the candidate
+    """Residual runs: after training, choose the shipped model on this many validation episodes (agents.training.selection: the candidate
     that beats the step-0 model, the reference, by a one-sided exact McNemar test, else the reference; needs
     --eval-freq > 0, whose points are the candidates); written to selection.json, which nav-gym evaluate --policy
     <run dir> follows (0: no selection, the run directory means model.zip)."""
