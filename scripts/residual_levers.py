@@ -38,22 +38,21 @@ COMMON = ["--total-timesteps", "50000", "--eval-freq", "10000", "--eval-episodes
           "--no-progress-bar", "--no-tensorboard", "--verbose", "0"]
 """Arguments of every screening run (its configuration's come after them and win)."""
 
+UNREGULARISED = ["--actor-l2-weight", "0", "--actor-learning-rate-factor", "0.1"]
+"""The residual SAC defaults before the L2 term and the slower actor became the defaults."""
+
 CONFIGS: dict[str, list[str]] = {
-    "default": [],
+    "default": UNREGULARISED,  # the name its records carry: the defaults of the time
     "l2_slow": ["--actor-l2-weight", "1.0", "--actor-learning-rate-factor", "0.02"],
     "td3bc_slow": ["--actor-l2-weight", "0.4", "--actor-q-normalised", "--actor-learning-rate-factor", "0.02"],
     "l2_slow_ln": ["--actor-l2-weight", "1.0", "--actor-learning-rate-factor", "0.02", "--critic-layer-norm"],
-    "l2_slow_ln_stall": ["--actor-l2-weight", "1.0", "--actor-learning-rate-factor", "0.02", "--critic-layer-norm",
-                         "--stall-gate"],
-    "td3bc_slow_ln": ["--actor-l2-weight", "0.4", "--actor-q-normalised", "--actor-learning-rate-factor", "0.02",
-                      "--critic-layer-norm"],
-    "td3bc_slow_ln_stall": ["--actor-l2-weight", "0.4", "--actor-q-normalised", "--actor-learning-rate-factor",
-                            "0.02", "--critic-layer-norm", "--stall-gate"],
-    "stall": ["--stall-gate"],
-    "stall_l2": ["--stall-gate", "--actor-l2-weight", "0.1"],
-    "setpoint": ["--residual-family", "setpoint", "--warmup-noise-std", "0.5", "--log-std-init", "-0.7"],
-    "setpoint_ln": ["--residual-family", "setpoint", "--warmup-noise-std", "0.5", "--log-std-init", "-0.7",
-                    "--critic-layer-norm"],
+    "l2_slow_stall": ["--actor-l2-weight", "1.0", "--actor-learning-rate-factor", "0.02", "--stall-gate"],
+    "stall": [*UNREGULARISED, "--stall-gate"],
+    # its hyperparameters are the set-point family's own defaults (agents/rl/residual_family.py), written out
+    "setpoint": [*UNREGULARISED, "--residual-family", "setpoint", "--warmup-noise-std", "0.5", "--log-std-init",
+                 "-0.7"],
+    "setpoint_l2_slow": ["--residual-family", "setpoint", "--warmup-noise-std", "0.5", "--log-std-init", "-0.7",
+                         "--actor-l2-weight", "1.0", "--actor-learning-rate-factor", "0.02"],
 }
 """Named screening configurations: train arguments on top of :data:`COMMON`."""
 

@@ -50,10 +50,12 @@ def test_l2_term_gradient_is_two_w_a_over_n_and_normalisation_divides_the_q_term
 
 # ---------------------------------------------------------------------------------------------- SB3's step at w = 0
 def _trained_pair(cls_hp, base, gradient_steps=2, **overrides):
-    """Returns (ours, SB3's) parameters after one gradient step from the same state on the same batch."""
+    """Returns (ours, SB3's) parameters after the same gradient steps from the same state on the same batches
+    (the L2 weight 0 unless ``overrides`` set it)."""
     venv = _venv()
     try:
-        model = make_model(cls_hp.algorithm, venv, _tiny(cls_hp, **overrides), residual=True, seed=0)
+        model = make_model(cls_hp.algorithm, venv, _tiny(cls_hp, **{"actor_l2_weight": 0.0, **overrides}),
+                           residual=True, seed=0)
         model.learn(80)  # fills the buffer and leaves the burn-in (num_timesteps >= critic_burn_in_until)
         # give the actor a non-zero last layer, so that its residual and the L2 term are not 0
         with th.no_grad():

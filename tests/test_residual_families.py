@@ -218,3 +218,17 @@ def test_saved_untrained_family_policies_are_the_reference_episode_by_episode(tm
                 assert mine[key] == record[key], key
     finally:
         env.close()
+
+
+def test_each_family_trains_with_its_own_measured_defaults_and_options_win():
+    from agents.training.run import _hyperparameters
+    from agents.training.settings import parse_argv
+
+    velocity = _hyperparameters(parse_argv([]))
+    assert (velocity.actor_l2_weight, velocity.actor_learning_rate_factor) == (1.0, 0.02)
+    setpoint = _hyperparameters(parse_argv(["--residual-family", "setpoint"]))
+    assert (setpoint.actor_l2_weight, setpoint.actor_learning_rate_factor, setpoint.warmup_noise_std,
+            setpoint.log_std_init) == (0.0, 0.1, 0.5, -0.7)
+    assert _hyperparameters(parse_argv(["--residual-family", "setpoint", "--actor-l2-weight", "2"])).actor_l2_weight == 2
+    pure = _hyperparameters(parse_argv(["--no-residual"]))
+    assert (pure.actor_l2_weight, pure.actor_learning_rate_factor) == (0.0, 1.0)

@@ -159,7 +159,8 @@ def test_critic_burn_in_freezes_actor_and_entropy_coefficient_then_releases_them
         model.learn(61, reset_num_timesteps=False)
         assert float(actor_output_layers(model)[0].weight.detach().abs().max()) > 0.0
         actor_lr = model.actor.optimizer.param_groups[0]["lr"]
-        assert actor_lr == pytest.approx(0.1 * model.critic.optimizer.param_groups[0]["lr"])  # the slow actor
+        factor = SACHyperparameters().actor_learning_rate_factor
+        assert factor < 0.1 and actor_lr == pytest.approx(factor * model.critic.optimizer.param_groups[0]["lr"])
         assert float(model.log_ent_coef.detach()) != ent0
     finally:
         venv.close()

@@ -47,8 +47,10 @@ class _OffPolicyHyperparameters:
     """
 
     learning_rate: float = 3e-4
-    actor_learning_rate_factor: float = 0.1
-    """Residual runs: the actor's learning rate is this times ``learning_rate`` (1: SB3's single rate)."""
+    actor_learning_rate_factor: float = 0.02
+    """Residual runs: the actor's learning rate is this times ``learning_rate`` (1: SB3's single rate). 0.02 (6e-6,
+    ResFiT's range) with ``actor_l2_weight`` 1: at 0.1 without the L2 term the residual left the burn-in data within
+    5,000 steps of the release and the curve fell 12-16 points below the reference (docs/residual-levers.md)."""
     buffer_size: int = 300_000
     learning_starts: int = 5_000
     """Warm-up env steps: reference data (``warmup_*``), no gradient steps."""
@@ -74,8 +76,9 @@ class _OffPolicyHyperparameters:
     """Env steps until which only the critics learn (>= learning_starts; = learning_starts: no burn-in)."""
     normalize_reward: bool = False
     """VecNormalize's reward scaling: off, so the success bonus and penalties keep their scale."""
-    actor_l2_weight: float = 0.0
-    """Residual runs: weight w of mean(a_res^2) in the actor's loss (agents.rl.regularised_actor; 0: SB3's loss)."""
+    actor_l2_weight: float = 1.0
+    """Residual runs: weight w of mean(a_res^2) in the actor's loss (agents.rl.regularised_actor; 0: SB3's loss);
+    1, Residual Policy Learning's value, holds the residual inside the burn-in data (docs/residual-levers.md)."""
     actor_q_normalised: bool = False
     """Residual runs: divide SB3's actor loss by mean |Q| of the batch (TD3+BC; then w = 1 / alpha, 0.4 for 2.5)."""
     critic_layer_norm: bool = False

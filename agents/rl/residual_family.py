@@ -26,10 +26,20 @@ from agents.rl.residual import (DEFAULT_GOAL_GATE_RADIUS, DEFAULT_RESIDUAL_SCALE
 from agents.rl.setpoint import SetpointResidualWrapper, SetpointSettings, offset, subgoal
 from agents.rl.stall_gate import StallGate, StallGateSettings
 
-__all__ = ["RESIDUAL_FAMILIES", "ResidualSettings", "wrap_residual", "EpisodeController"]
+__all__ = ["RESIDUAL_FAMILIES", "FAMILY_HYPERPARAMETERS", "ResidualSettings", "wrap_residual", "EpisodeController"]
 
 RESIDUAL_FAMILIES = ("velocity", "setpoint")
 """The residual families (module docstring)."""
+
+FAMILY_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
+    "velocity": {},
+    "setpoint": {"actor_l2_weight": 0.0, "actor_learning_rate_factor": 0.1, "warmup_noise_std": 0.5,
+                 "log_std_init": -0.7},
+}
+"""Each family's own hyperparameter defaults, over the algorithm's (where the algorithm has the field; options
+given to ``nav-gym train`` win). The set-point residual's are the ones it was measured with
+(docs/residual-levers.md): offsets explored at 0.1 m (warm-up std and initial spread 0.5 in action units, times
+delta_max 0.2 m), SB3's actor loss with the actor at a tenth of the critics' learning rate."""
 
 
 @dataclasses.dataclass(frozen=True)

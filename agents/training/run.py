@@ -39,7 +39,7 @@ from stable_baselines3.common.callbacks import CallbackList
 from agents.rl import run_files as layout
 from agents.rl.hyperparameters import HYPERPARAMETERS, pure_rl_hyperparameters
 from agents.rl.loading import make_env_id
-from agents.rl.residual_family import RESIDUAL_FAMILIES, ResidualSettings
+from agents.rl.residual_family import FAMILY_HYPERPARAMETERS, RESIDUAL_FAMILIES, ResidualSettings
 from agents.rl.setpoint import SetpointSettings
 from agents.rl.stall_gate import StallGateSettings
 from agents.rl.validation import VALIDATION_EPISODES, VALIDATION_SEED, check_training_seed, validation_seeds
@@ -78,8 +78,12 @@ def _env_kwargs(args: TrainSettings) -> dict[str, Any]:
 
 
 def _hyperparameters(args: TrainSettings) -> Any:
-    """Returns the algorithm's hyperparameter dataclass (residual or pure-RL defaults) with the overrides of ``args``."""
+    """Returns the algorithm's hyperparameter dataclass (residual or pure-RL defaults, then the residual family's own,
+    :data:`agents.rl.residual_family.FAMILY_HYPERPARAMETERS`) with the overrides of ``args``."""
     overrides: dict[str, Any] = {}
+    if args.residual and args.algo in HYPERPARAMETERS:
+        fields = {f.name for f in dataclasses.fields(HYPERPARAMETERS[args.algo])}
+        overrides.update({k: v for k, v in FAMILY_HYPERPARAMETERS.get(args.residual_family, {}).items() if k in fields})
     for name in ("learning_rate", "gamma", "batch_size", "net_arch", "learning_starts", "buffer_size",
                  "n_steps", "n_epochs", "her", "observation", "n_step_return", "critic_burn_in_until",
                  "actor_learning_rate_factor", "actor_l2_weight", "actor_q_normalised", "critic_layer_norm",
