@@ -26,9 +26,8 @@ from typing import ClassVar
 
 import tyro
 
-from agents.rl.validation import VALIDATION_EPISODES
+from agents.rl.validation import SELECTION_ALPHA, VALIDATION_EPISODES
 from agents.study.compare import Compare
-from agents.training.selection import ALPHA, select_run
 from agents.training.settings import TrainSettings
 from nav_gym.cli import Bench, CommandError, Evaluate, run_commands
 
@@ -60,11 +59,13 @@ class Select:
     """The run directory (trained with --eval-freq > 0, which keeps the candidates in eval/models/)."""
     episodes: int = VALIDATION_EPISODES
     """Validation episodes per candidate (seeds 50000 + i)."""
-    alpha: float = ALPHA
+    alpha: float = SELECTION_ALPHA
     """Family-wise level of the test (divided by the number of candidates)."""
 
     def run(self, process: bool = False) -> int:
         """Plays the candidates and writes selection.json (:func:`agents.training.selection.select_run`)."""
+        from agents.training.selection import select_run  # SB3 and torch load when a selection runs
+
         if not 1 <= self.episodes <= VALIDATION_EPISODES:
             raise CommandError(f"--episodes must be an integer in [1, {VALIDATION_EPISODES}] (the validation seeds), "
                                f"got {self.episodes}")

@@ -132,6 +132,7 @@ def test_the_graph_sees_every_module_and_its_function_level_imports():
 
 LAZY = {
     ("agents.cli", "agents.training.run"): "torch and SB3 load when `nav-gym train` runs, not for --help or evaluate",
+    ("agents.cli", "agents.training.selection"): "torch and SB3 load when `nav-gym select` runs",
     ("agents.study.compare", "agents.study.run"): "Ray, SB3 and torch load when a study runs",
     ("agents.study.compare", "agents.training.signals"): "SB3 (its callback base class) loads when a study runs",
     ("agents.study.adapter", "agents.training.run"): "torch and SB3 load in the worker that trains",

@@ -65,6 +65,15 @@ def test_bonferroni_raises_the_bar_with_the_number_of_candidates():
     assert choose(reference, [candidate] + [_outcomes(s, set(range(60))) for s in (1, 2, 3, 4)])[0] is reference
 
 
+def test_candidates_screened_out_still_count_in_the_correction():
+    reference = _outcomes(0, set(range(60)))
+    candidate = _outcomes(10_000, set(range(66)))  # p = 1/64: enough alone, not against m = 5
+    assert choose(reference, [candidate], family_size=1)[0] is candidate
+    assert choose(reference, [candidate], family_size=5)[0] is reference
+    with pytest.raises(ValueError, match="family_size"):
+        choose(reference, [candidate, candidate], family_size=1)
+
+
 def test_select_run_writes_the_choice_that_the_run_directory_then_means(tmp_path):
     run = tmp_path / "run"
     result = subprocess.run([sys.executable, str(REPO / "train.py"), "--total-timesteps", "200", "--eval-freq", "100",
@@ -74,12 +83,14 @@ def test_select_run_writes_the_choice_that_the_run_directory_then_means(tmp_path
     assert result.returncode == 0, result.stderr[-3000:]
     assert run_files(run).model == str(run / "model.zip")  # no selection yet: the final model
     selection = select_run(str(run), episodes=3, progress=lambda _: None)
-    assert [c["steps"] for c in selection["candidates"]] == [100, 200]  # the final model is the 200-step point
+    # an untrained residual (200 steps < warm-up) is the reference: its curve points equal the step-0 point, so
+    # both candidates (the final model is the 200-step point) are screened out by the curve, m stays 2
+    assert selection["candidates"] == [] and selection["family_size"] == 2
+    assert [c["steps"] for c in selection["screened_out_by_the_curve"]] == [100, 200]
     assert selection["reference"]["model"] == "eval/models/model_0_steps.zip"
-    # an untrained residual (200 steps < warm-up) is the reference: it cannot beat it, so the reference is chosen
     assert selection["chosen"]["model"] == "eval/models/model_0_steps.zip"
-    assert all(c["gains"] == 0 and c["losses"] == 0 for c in selection["candidates"])
     assert json.loads((run / "selection.json").read_text())["chosen"]["steps"] == 0
     assert run_files(run).model == str(run / "eval" / "models" / "model_0_steps.zip")
     assert run_files(run / "model.zip").model == str(run / "model.zip")
-    assert np.isclose(selection["final"]["success_rate"], selection["reference"]["success_rate"])
+    assert selection["final"]["steps"] == 200 and "screened out" in selection["final"]["note"]
+    assert np.isclose(selection["final"]["curve_success_rate"], selection["reference"]["success_rate"])

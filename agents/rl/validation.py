@@ -16,7 +16,8 @@ from __future__ import annotations
 from nav_gym.evaluation.runner import DEFAULT_SEED
 from nav_gym.validation import integer
 
-__all__ = ["VALIDATION_SEED", "VALIDATION_EPISODES", "validation_seeds", "check_training_seed"]
+__all__ = ["VALIDATION_SEED", "VALIDATION_EPISODES", "SELECTION_ALPHA", "COLLISION_MARGIN", "validation_seeds",
+           "check_training_seed"]
 
 VALIDATION_SEED = 50_000
 """Reset seed of validation episode 0 (episode i: VALIDATION_SEED + i)."""
@@ -25,6 +26,12 @@ VALIDATION_EPISODES = 200
 """Validation episodes of the model selection (the paired test needs this many to resolve a few points)."""
 
 assert VALIDATION_SEED + VALIDATION_EPISODES <= DEFAULT_SEED  # the ranges are disjoint
+
+SELECTION_ALPHA = 0.05
+"""Family-wise level of the one-sided test that a candidate beats the reference (agents.training.selection)."""
+
+COLLISION_MARGIN = 0.01
+"""A chosen candidate's validation collision rate may exceed the reference's by at most this much."""
 
 
 def validation_seeds(episodes: int = VALIDATION_EPISODES, first: int = VALIDATION_SEED) -> list[int]:

@@ -17,6 +17,13 @@ model episode by episode:
 * the chosen model is the qualifying candidate with the highest validation success (then fewer
   collisions, then fewer env steps); if none qualifies, the step-0 model: the reference.
 
+Only the candidates whose learning-curve point (the first ``eval_episodes`` of the same validation seeds,
+``eval/curve.csv``) succeeded more often than the step-0 point, with collisions within the margin, are
+played on all the validation episodes: the others cannot be shipped, and playing them costs
+``VALIDATION_EPISODES`` episodes each. m stays the number of all candidates, so this screening only
+removes candidates and the family-wise bound alpha still holds. A candidate screened out is listed with
+its curve point.
+
 :func:`select_run` writes ``<run>/selection.json`` (the rule, every candidate's figures, the choice and
 why, and the final model's figures beside it, so nobody mistakes selection for learning), and
 ``nav-gym evaluate --policy <run dir>`` evaluates the chosen model (:func:`agents.rl.run_files.run_files`);
@@ -40,18 +47,18 @@ import numpy as np
 
 from agents.rl.loading import load_trained_policy
 from agents.rl.run_files import CONFIG_NAME, MODEL_NAME, SELECTION, SELECTION_NAME, model_steps
-from agents.rl.validation import VALIDATION_EPISODES, VALIDATION_SEED, validation_seeds
+from agents.rl.validation import (COLLISION_MARGIN, SELECTION_ALPHA, VALIDATION_EPISODES, VALIDATION_SEED,
+                                  validation_seeds)
+from agents.training.periodic_evaluation import read_curve
 from nav_gym.evaluation.episode import run_episode
 from nav_gym.reporting import write_json
 from nav_gym.reporting.statistics import exact_mcnemar, wilson_interval
+from nav_gym.validation import number
 
 __all__ = ["ALPHA", "COLLISION_MARGIN", "Outcomes", "Verdict", "choose", "candidate_models", "select_run"]
 
-ALPHA = 0.05
+ALPHA = SELECTION_ALPHA
 """Family-wise level of the one-sided test that a candidate beats the reference."""
-
-COLLISION_MARGIN = 0.01
-"""A chosen candidate's validation collision rate may exceed the reference's by at most this much."""
 
 _POINT_MODEL = re.compile(r"^model_(\d+)_steps\.zip$")
 
@@ -97,21 +104,25 @@ def _verdict(candidate: Outcomes, reference: Outcomes, threshold: float, collisi
 
 
 def choose(reference: Outcomes, candidates: Sequence[Outcomes], alpha: float = ALPHA,
-           collision_margin: float = COLLISION_MARGIN) -> tuple[Outcomes, list[Verdict], str]:
-    """Returns (chosen outcomes, every candidate's verdict, the reason) by the rule of the module docstring."""
-    if not 0.0 < alpha < 1.0:
-        raise ValueError(f"alpha must be in (0, 1), got {alpha!r}")
-    threshold = alpha / max(len(candidates), 1)
+           collision_margin: float = COLLISION_MARGIN, family_size: int | None = None
+           ) -> tuple[Outcomes, list[Verdict], str]:
+    """Returns (chosen outcomes, every candidate's verdict, the reason) by the rule of the module docstring;
+    ``family_size`` is m, the number of candidates the test corrects for (default: those given)."""
+    number("alpha", alpha, above=0, below=1)
+    m = len(candidates) if family_size is None else int(family_size)
+    if m < len(candidates):
+        raise ValueError(f"family_size must be >= the number of candidates ({len(candidates)}), got {family_size}")
+    threshold = alpha / max(m, 1)
     verdicts = [_verdict(c, reference, threshold, collision_margin) for c in candidates]
     qualifying = [v for v in verdicts if v.qualifies]
     if not qualifying:
         return reference, verdicts, (f"no candidate beats the reference (one-sided exact McNemar p < {alpha:g} / "
-                                     f"{len(candidates)} with collisions <= reference + {collision_margin:g}): the "
+                                     f"{m} with collisions <= reference + {collision_margin:g}): the "
                                      "reference (the step-0 model) is shipped")
     best = max(qualifying, key=lambda v: (v.outcomes.success_rate, -v.outcomes.collision_rate, -v.outcomes.steps))
     return best.outcomes, verdicts, (f"the model at {best.outcomes.steps} env steps beats the reference on the "
                                      f"validation episodes: {best.gains} gains, {best.losses} losses, one-sided exact "
-                                     f"McNemar p = {best.p_value:.2g} < {alpha:g} / {len(candidates)}, the highest "
+                                     f"McNemar p = {best.p_value:.2g} < {alpha:g} / {m}, the highest "
                                      "success of the qualifying candidates")
 
 
@@ -201,8 +212,20 @@ def select_run(run_dir: str, episodes: int = VALIDATION_EPISODES, alpha: float =
     seeds = validation_seeds(episodes)
     folder = os.path.join(run_dir, SELECTION)
     os.makedirs(folder, exist_ok=True)
+    curve = {int(row["timesteps"]): row for row in read_curve(os.path.join(run_dir, "eval", "curve.csv"))}
+    start = curve.get(0)
     outcomes: list[Outcomes] = []
+    screened_out: list[dict[str, Any]] = []
     for steps, model in models:
+        point = curve.get(steps)
+        if steps > 0 and start is not None and point is not None and not (
+                point["success_rate"] > start["success_rate"]
+                and point["collision_rate"] <= start["collision_rate"] + collision_margin + 1e-12):
+            screened_out.append({"steps": steps, "model": os.path.relpath(model, run_dir),
+                                 "curve_success_rate": point["success_rate"],
+                                 "curve_collision_rate": point["collision_rate"],
+                                 "curve_episodes": int(point["episodes"])})
+            continue
         path = os.path.join(folder, f"model_{steps}_steps.csv")
         found = _read_outcomes(path, steps, model, seeds)
         if found is None:
@@ -210,7 +233,8 @@ def select_run(run_dir: str, episodes: int = VALIDATION_EPISODES, alpha: float =
             found = _read_outcomes(path, steps, model, seeds)
         outcomes.append(found)
     reference, candidates = outcomes[0], outcomes[1:]
-    chosen, verdicts, reason = choose(reference, candidates, alpha, collision_margin)
+    chosen, verdicts, reason = choose(reference, candidates, alpha, collision_margin,
+                                      family_size=len(models) - 1)
     final_steps = _final_steps(run_dir)
     final = next((o for o in outcomes if o.steps == final_steps), None)
 
@@ -225,8 +249,12 @@ def select_run(run_dir: str, episodes: int = VALIDATION_EPISODES, alpha: float =
         "episodes": episodes, "reference": relative(reference),
         "candidates": [{**relative(v.outcomes), "gains": v.gains, "losses": v.losses, "p_value": v.p_value,
                         "qualifies": v.qualifies} for v in verdicts],
+        "screened_out_by_the_curve": screened_out,
+        "family_size": len(models) - 1,
         "chosen": {**relative(chosen), "reason": reason},
-        "final": None if final is None else relative(final),
+        "final": relative(final) if final is not None else next(
+            ({**c, "note": "screened out: its figures are its curve point's"} for c in screened_out
+             if c["steps"] == final_steps), None),
         "selected_at": datetime.datetime.now().isoformat(timespec="seconds"),
     }
     write_json(selection, os.path.join(run_dir, SELECTION_NAME))  # atomic
