@@ -1,15 +1,17 @@
 """Reruns finished runs of a study and says whether each reproduces its committed held-out episodes.
 
 Usage: python scripts/reproduce_study_runs.py cluttered/residual_sac/seed1 [LABEL ...]
-       [--out results/comparison] [--cpus 2] [--no-record]
+       [--study-dir results/comparison] [--cpus 2] [--no-record]
 
-Each label is a finished task of the default study (``nav-gym compare --dry-run`` lists them).
+Each label is a finished run of the study in ``--study-dir`` (``--out`` is the same option): the study its
+``summary.json`` records, ``agents.study.config.V1_STUDY`` for ``results/comparison_v1`` (its env id, budget and
+learner), the default study for a folder without a report (``nav-gym compare --dry-run`` lists its tasks).
 Each rerun is one Ray task of one CPU (the same ``agents.study.tasks.execute`` as the study), in a
 temporary folder: the study's runs do not change. For each run the script prints one JSON line:
 the label, whether the rerun's ``episodes.csv`` is byte for byte the committed one, the success
 and collision counts of both (committed first), the first held-out episode whose row differs,
 the commit the committed run and the rerun ran at, and the rerun's wall time. The same line is
-appended, as each rerun lands, to ``<out>/reproductions.jsonl`` with the time, the command and
+appended, as each rerun lands, to ``<study-dir>/reproductions.jsonl`` with the time, the command and
 the env id (``--no-record``: print only). Exit status 0 if every run reproduced, 1 if some did
 not, 2 for an unknown label.
 """
@@ -21,11 +23,12 @@ import json
 import sys
 from pathlib import Path
 
+from typing import Annotated
+
 import tyro
 
-import nav_gym
 from agents.study import scheduling
-from agents.study.config import StudyConfig, append_event, is_done, plan, read_json
+from agents.study.config import append_event, is_done, plan, read_json, study_of
 from agents.study.report import source_commit
 from agents.study.run import portable_command
 from agents.study.tasks import execute
@@ -36,12 +39,12 @@ from agents.study.videos import compare_episodes
 class Args:
     labels: tyro.conf.Positional[tuple[str, ...]]
     """Finished runs to rerun, e.g. cluttered/residual_sac/seed1."""
-    out: Path = Path("results/comparison")
-    """The study folder holding their committed results."""
+    study_dir: Annotated[Path, tyro.conf.arg(aliases=("--out",))] = Path("results/comparison")
+    """The study folder holding their committed results (e.g. results/comparison_v1)."""
     cpus: int | None = None
     """CPUs of the local Ray instance (default: every core)."""
     record: bool = True
-    """Append each comparison to <out>/reproductions.jsonl."""
+    """Append each comparison to <study-dir>/reproductions.jsonl."""
 
 
 def compare(label: str, committed: bytes, rerun: bytes) -> dict:
@@ -50,27 +53,28 @@ def compare(label: str, committed: bytes, rerun: bytes) -> dict:
 
 
 def main(args: Args) -> int:
-    tasks = {t.label: t for t in plan(StudyConfig()) if t.seed is not None}
+    study = study_of(args.study_dir)
+    tasks = {t.label: t for t in plan(study) if t.seed is not None}
     if not args.labels:
         print("labels: name at least one finished run, e.g. cluttered/residual_sac/seed1", file=sys.stderr)
         return 2
-    unknown = [label for label in args.labels if label not in tasks or not is_done(args.out, tasks[label])]
+    unknown = [label for label in args.labels if label not in tasks or not is_done(args.study_dir, tasks[label])]
     if unknown:
-        print(f"labels must name finished runs of the default study in {args.out}; not: {', '.join(unknown)}",
-              file=sys.stderr)
+        print(f"labels must name finished runs of the study in {args.study_dir} (on {study.env_id}); not: "
+              f"{', '.join(unknown)}", file=sys.stderr)
         return 2
     failed = []
     code = source_commit()
     command = portable_command(["python", "scripts/reproduce_study_runs.py", *sys.argv[1:]])
 
     def on_result(label: str, files: dict[str, bytes]) -> None:
-        folder = args.out / tasks[label].directory
+        folder = args.study_dir / tasks[label].directory
         line = compare(label, (folder / "episodes.csv").read_bytes(), files["episodes.csv"])
         line["git_commit"] = [read_json(folder / "result.json").get("git_commit"), code]
         line["wall"] = json.loads(files["result.json"])["wall"]
         print(json.dumps(line), flush=True)
         if args.record:
-            append_event(args.out / "reproductions.jsonl", {"command": command, "env_id": nav_gym.ENV_ID, **line})
+            append_event(args.study_dir / "reproductions.jsonl", {"command": command, "env_id": study.env_id, **line})
         if not line["reproduced"]:
             failed.append(label)
 

@@ -145,11 +145,13 @@ def test_the_older_spellings_ask_for_the_same_run():
 
 def test_a_study_task_recorded_with_env_kwargs_is_still_done(tmp_path):
     """A finished task whose result.json holds train arguments (``train_argv``) in the older spelling
-    (--env-kwargs '{...}') counts as done; one recorded with other settings is still refused."""
+    (--env-kwargs '{...}') counts as done for a study with the learner of that time (legacy_learner); one recorded
+    with other settings is still refused, and so is it by a study with today's learner."""
     from agents.study.config import StudyConfig, is_done, plan
     from agents.training.settings import command_line, settings_from_json
 
-    config = StudyConfig(settings=("cluttered_noisy",), methods=("residual_sac",), seeds=(0,), timesteps=300)
+    config = StudyConfig(settings=("cluttered_noisy",), methods=("residual_sac",), seeds=(0,), timesteps=300,
+                         select_episodes=0, legacy_learner=True)
     (task,) = plan(config)
     settings = settings_from_json(task.spec["train"])
     assert settings.env == ("sensor_dropout=0.05", "sensor_noise_std=0.01")
@@ -163,27 +165,32 @@ def test_a_study_task_recorded_with_env_kwargs_is_still_done(tmp_path):
     folder.mkdir(parents=True)
     (folder / "result.json").write_text(json.dumps({"spec": old}))
     assert is_done(tmp_path, task)
+    (today,) = plan(dataclasses.replace(config, legacy_learner=False))
+    with pytest.raises(ValueError, match="made with other settings"):
+        is_done(tmp_path, today)
     old["train_argv"] = [*argv, "--learning-rate", "0.001"]
     (folder / "result.json").write_text(json.dumps({"spec": old}))
     with pytest.raises(ValueError, match="made with other settings"):
         is_done(tmp_path, task)
 
 
-def test_the_committed_study_runs_are_done_for_the_default_study(monkeypatch):
-    """results/comparison recorded each run's train arguments; the plan's typed settings ask for the same runs
-    (on the env id the committed runs were made on)."""
-    import nav_gym
-    from agents.study.config import StudyConfig, is_done, plan
+def test_the_committed_v1_study_runs_are_done_for_the_v1_study():
+    """results/comparison_v1 recorded each run's train arguments; V1_STUDY's typed settings (its env id, budget and
+    legacy learner) ask for the same runs, and the default study (v2, today's learner) for none of them."""
+    from agents.study.config import V1_STUDY, StudyConfig, is_done, plan, study_of
 
-    out = REPO / "results" / "comparison"
+    out = REPO / "results" / "comparison_v1"
     made_on = {json.loads(p.read_text())["spec"]["env_id"] for p in out.glob("runs/*/*/*/result.json")}
-    assert len(made_on) == 1
-    monkeypatch.setattr(nav_gym, "ENV_ID", made_on.pop())
-    runs = [task for task in plan(StudyConfig()) if task.seed is not None
-            and (out / task.directory / "result.json").is_file()]
-    assert runs, "results/comparison holds no finished run"
+    assert made_on == {V1_STUDY.env_id}
+    assert study_of(out) == V1_STUDY
+    tasks = plan(V1_STUDY)
+    assert all((out / task.directory / "result.json").is_file() for task in tasks)
+    runs = [task for task in tasks if task.seed is not None]
     assert all("train_argv" in json.loads((out / t.directory / "result.json").read_text())["spec"] for t in runs)
-    assert all(is_done(out, task) for task in runs)
+    assert all(is_done(out, task) for task in tasks)
+    v2 = next(t for t in plan(StudyConfig()) if t.label == "cluttered/residual_sac/seed0")
+    with pytest.raises(ValueError, match="made with other settings"):
+        is_done(out, v2)
 
 
 def test_typed_train_settings_round_trip_through_json_and_their_command_line():

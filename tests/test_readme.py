@@ -123,7 +123,7 @@ def test_reference_controller_page_carries_the_committed_tables():
 
 
 def test_the_study_answer_quotes_the_study_summary():
-    summary = json.loads((ROOT / "results" / "comparison" / "summary.json").read_text())
+    summary = json.loads((ROOT / "results" / "comparison_v1" / "summary.json").read_text())  # the v1 study's answer
     rates = {f"{100 * record[key]:.1f}" for record in summary["records"] for key in ("success_rate", "collision_rate")}
     answer = _section(README, "### Does residual RL improve the reference?")
     quoted = re.findall(r"(\d+\.\d) %", answer)

@@ -30,7 +30,7 @@ def test_a_rerun_that_differs_names_its_first_differing_episode_and_both_counts(
 
 
 def test_labels_must_name_finished_runs_of_the_study(tmp_path, capsys):
-    args = reproduce.Args(labels=("cluttered/residual_sac/seed0", "cluttered/nope/seed0"), out=tmp_path)
+    args = reproduce.Args(labels=("cluttered/residual_sac/seed0", "cluttered/nope/seed0"), study_dir=tmp_path)
     assert reproduce.main(args) == 2  # before any Ray instance starts
     error = capsys.readouterr().err
     assert "labels must name finished runs" in error and "cluttered/nope/seed0" in error
@@ -38,5 +38,20 @@ def test_labels_must_name_finished_runs_of_the_study(tmp_path, capsys):
 
 
 def test_no_label_is_an_error(tmp_path, capsys):
-    assert reproduce.main(reproduce.Args(labels=(), out=tmp_path)) == 2
+    assert reproduce.main(reproduce.Args(labels=(), study_dir=tmp_path)) == 2
     assert "name at least one finished run" in capsys.readouterr().err
+
+
+def test_the_v1_study_folder_loads_with_its_own_study(capsys):
+    """results/comparison_v1 is the v1 study: its finished runs are labels of it (checked before any Ray work), the
+    v2 study's methods are not, and --out still names the folder (the recorded reproductions used it)."""
+    import tyro
+
+    folder = ROOT / "results" / "comparison_v1"
+    args = tyro.cli(reproduce.Args, args=["cluttered/residual_sac_setpoint/seed0", "cluttered/residual_td3/seed0",
+                                          "--out", str(folder)])
+    assert args.study_dir == folder
+    assert reproduce.main(args) == 2
+    error = capsys.readouterr().err
+    assert "(on NavGym/RedundantArmNav-v1)" in error and "not: cluttered/residual_sac_setpoint/seed0" in error
+    assert "residual_td3/seed0" not in error.split("not:")[1]  # a finished run of the v1 study

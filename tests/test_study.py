@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from agents.study.config import METHODS, StudyConfig, Task, is_done, plan
-from agents.study.report import (NO_REFERENCE_SUCCESS, go_no_go, source_commit, steps_to_reach,
+from agents.study.report import (NO_REFERENCE_SUCCESS, bar_checks, source_commit, steps_to_reach,
                                  steps_to_reach_reference)
 from agents.study.tasks import WORK_PREFIX, commit, curve_rows, execute
 import nav_gym
@@ -23,7 +23,7 @@ from nav_gym.evaluation.evaluator import DEFAULT_SEED
 from nav_gym.reporting.statistics import wilson_interval
 
 TINY = dict(settings=("sparse",), methods=("reference", "residual_sac"), seeds=(0,), timesteps=120,
-            eval_episodes=2, curve_every=60, curve_episodes=1, max_episode_steps=10,
+            eval_episodes=2, curve_every=60, curve_episodes=1, select_episodes=0, max_episode_steps=10,
             train_args="--learning-starts 60 --batch-size 16 --net-arch 16 16", video=False)
 
 
@@ -34,35 +34,62 @@ def test_the_default_study_and_its_runs_typed_settings():
     from agents.training.settings import settings_from_json
 
     config = StudyConfig()
+    assert config.env_id == nav_gym.ENV_ID == "NavGym/RedundantArmNav-v2"
     tasks = plan(config)
     builtins = [t for t in tasks if t.seed is None]
     runs = [t for t in tasks if t.seed is not None]
+    settings = ("sparse", "cluttered", "shelf")
     assert {(t.setting, t.method) for t in builtins} == {
-        (s, m) for s in ("cluttered", "shelf", "sparse") for m in ("reference", "no_null_space", "no_obstacles")}
-    assert {(t.setting, t.method, t.seed) for t in runs} == {
-        (s, m, k) for s in ("cluttered", "shelf", "sparse") for m in ("residual_sac", "pure_sac", "residual_td3")
-        for k in (0, 1, 2)}
-    # The built-in evaluations come first, then whole methods in the order of config.methods, so that a study
-    # cut short holds every setting of residual SAC before any run of the others.
+        (s, m) for s in settings for m in ("reference", "no_null_space", "no_obstacles", "oracle")}
+    assert METHODS["oracle"].privileged and not METHODS["oracle"].learned
+    assert METHODS["oracle"].label == "oracle (privileged)"
+    # The built-in evaluations first, then whole methods: the default residual on sparse and cluttered first
+    # (the residual learner's go/no-go), then shelf, then the set-point residual, then pure SAC.
     assert tasks[:len(builtins)] == builtins
-    assert [t.method for t in runs] == sorted((t.method for t in runs), key=config.methods.index)
+    assert [t.label for t in runs] == [f"{s}/{m}/seed{k}" for m in ("residual_sac", "residual_sac_setpoint", "pure_sac")
+                                       for s in settings for k in (0, 1, 2)]
     for task in tasks:
-        assert task.spec["robot"] == "kuka_iiwa"
-        assert (task.spec["eval_episodes"], task.spec["eval_seed"]) == (100, DEFAULT_SEED)
+        assert task.spec["env_id"] == "NavGym/RedundantArmNav-v2" and task.spec["robot"] == "kuka_iiwa"
+        assert (task.spec["eval_episodes"], task.spec["eval_seed"]) == (100, DEFAULT_SEED)  # the same 100 for all
+    families = {}
     for task in runs:
         args = settings_from_json(task.spec["train"])
         method = METHODS[task.method]
         assert (args.algo, args.residual, args.seed, args.scenario) == (method.algo, method.residual, task.seed,
                                                                          task.setting)
-        assert args.total_timesteps == task.spec["timesteps"] >= 100_000
+        assert args.total_timesteps == task.spec["timesteps"] == 100_000
         assert not args.save_replay_buffer and args.checkpoint_freq == 0
         assert args.buffer_size == 100_000  # never more than the run's transitions
+        # A curve from step 0 on >= 50 validation episodes a point; residuals ship the model chosen on 200 more.
+        assert (args.eval_freq, args.eval_episodes) == (10_000, 50)
+        assert args.select_episodes == (200 if method.residual else 0)
+        # The residual learner's own defaults (no override of its levers).
+        assert (args.actor_l2_weight, args.actor_learning_rate_factor) == (None, None)
+        families[task.method] = args.residual_family
+    assert families == {"residual_sac": "velocity", "residual_sac_setpoint": "setpoint", "pure_sac": "velocity"}
+
+
+def test_the_v1_study_plans_on_its_own_id_with_its_learner():
+    from agents.study.config import LEGACY_LEARNER, V1_STUDY
+    from agents.training.settings import settings_from_json
+
+    tasks = plan(V1_STUDY)
+    assert len(tasks) == 36 and {t.spec["env_id"] for t in tasks} == {"NavGym/RedundantArmNav-v1"}
+    for task in tasks:  # training and evaluation make the current id: the v1 settings are spelled out
+        assert task.spec["env_kwargs"]["floor_collision"] is False and task.spec["env_kwargs"]["self_collision"] is False
+    run = next(t for t in tasks if t.label == "cluttered/residual_sac/seed0")
+    settings = settings_from_json(run.spec["train"])
+    assert "floor_collision=false" in settings.env and settings.select_episodes == 0
+    assert (settings.actor_l2_weight, settings.actor_learning_rate_factor) == tuple(LEGACY_LEARNER.values())
+    pure = settings_from_json(next(t for t in tasks if t.label == "cluttered/pure_sac/seed0").spec["train"])
+    assert pure.actor_l2_weight is None  # the legacy learner is the residual's
 
 
 @pytest.mark.parametrize("field, value", [
     ("robot", "ur5"), ("settings", ()), ("settings", ("moon",)), ("methods", ("dqn",)), ("seeds", (0, 0)),
     ("seeds", (-1,)), ("seeds", (DEFAULT_SEED - 10_001,)), ("timesteps", 0), ("eval_episodes", 0),
-    ("curve_every", 0), ("max_episode_steps", True),
+    ("curve_every", 0), ("max_episode_steps", True), ("curve_episodes", 201), ("select_episodes", -1),
+    ("env_id", "NavGym/RedundantArmNav-v9"),
 ])
 def test_a_bad_study_field_is_a_value_error_naming_it(field, value):
     with pytest.raises(ValueError, match=field):
@@ -162,22 +189,39 @@ def _row(successes: int, collisions: int, n: int) -> dict:
     return row
 
 
-def test_go_no_go_checks_against_hand_computed_intervals():
+def test_bar_checks_against_hand_computed_intervals(tmp_path):
     config = StudyConfig()
     reference = _row(23, 1, 100)  # Wilson [15.8 %, 32.2 %]
-    passing = {("cluttered", "reference"): reference, ("cluttered", "residual_sac"): _row(120, 6, 300)}
-    checks = go_no_go(config, passing)  # 40 % [34.6, 45.6] above 32.2; 2 % <= 1 % + 1 pp; 300 episodes
-    assert [checks[k]["passed"] for k in ("success_above_reference", "collisions", "pooled_episodes")] == [True] * 3
+    sparse = {("sparse", "reference"): _row(87, 0, 100), ("sparse", "residual_sac"): _row(255, 3, 300)}  # 85 >= 87 - 2
+    oracle = {(s, "oracle"): _row(95, 0, 100) for s in config.settings}
+    passing = {("cluttered", "reference"): reference, ("cluttered", "residual_sac"): _row(120, 6, 300), **sparse,
+               **oracle}
+    checks = bar_checks(tmp_path, config, passing, missing=[])  # 40 % [34.6, 45.6] above 32.2; 2 % <= 1 % + 1 pp
+    assert [checks[k]["passed"] for k in ("cluttered_residual_above_reference", "sparse_default_residual_holds",
+                                          "oracle_row", "pooled_episodes")] == [True] * 4
+    assert checks["one_commit"]["passed"] is False  # nothing ran: no commit at all
+    # The set-point residual alone above the reference is enough; 84 % on sparse is 3 pp below 87 %.
+    other = {**passing, ("cluttered", "residual_sac"): _row(30, 0, 300), ("cluttered", "residual_sac_setpoint"):
+             _row(120, 6, 300), ("sparse", "residual_sac"): _row(252, 0, 300)}
+    checks = bar_checks(tmp_path, config, other, missing=[])
+    assert checks["cluttered_residual_above_reference"]["passed"] is True
+    assert checks["cluttered_residual_above_reference"]["methods"]["residual_sac"]["passed"] is False
+    assert checks["sparse_default_residual_holds"]["passed"] is False
+    assert "floor is the reference's 87.0 % - 2 pp" in checks["sparse_default_residual_holds"]["detail"]
 
-    failing = {("cluttered", "reference"): reference, ("cluttered", "residual_sac"): _row(100, 7, 200)}
-    checks = go_no_go(config, failing)  # 50 % [43.1, 56.9] is above, but 3.5 % > 2 % and 200 < 300 episodes
-    assert [checks[k]["passed"] for k in ("success_above_reference", "collisions", "pooled_episodes")] == [
-        True, False, False]
+    failing = {**passing, ("cluttered", "residual_sac"): _row(100, 7, 200)}
+    del failing[("shelf", "oracle")]
+    checks = bar_checks(tmp_path, config, failing, missing=[])  # 50 % is above, but 3.5 % > 2 % and 200 < 300
+    assert [checks[k]["passed"] for k in ("cluttered_residual_above_reference", "oracle_row", "pooled_episodes")] == [
+        False, False, False]
+    assert "shelf" in checks["oracle_row"]["detail"]
     overlapping = {("cluttered", "reference"): reference, ("cluttered", "residual_sac"): _row(30, 0, 100)}
-    check = go_no_go(StudyConfig(seeds=(0,)), overlapping)["success_above_reference"]
+    check = bar_checks(tmp_path, StudyConfig(seeds=(0,)), overlapping, missing=[])["cluttered_residual_above_reference"]
     low = wilson_interval(30, 100)[0]
     assert check["passed"] is False and f"{100 * (reference['success_rate_high'] - low):.1f} pp short" in check["detail"]
-    assert all(c["passed"] is None for c in go_no_go(config, {("cluttered", "reference"): reference}).values())
+    unmeasured = bar_checks(tmp_path, config, {("cluttered", "reference"): reference}, missing=[])
+    assert all(unmeasured[k]["passed"] is None for k in ("cluttered_residual_above_reference",
+                                                         "sparse_default_residual_holds", "pooled_episodes"))
 
 
 # ---------------------------------------------------------------------------------------------- on Ray

@@ -4,6 +4,7 @@ Examples::
 
     nav-gym compare --dry-run                                 # the plan, what is done, the cost estimate
     nav-gym compare --out results/comparison                  # the study; stop it any time, rerun to resume
+    nav-gym compare --rerun-other-commits                     # rerun the finished tasks made by other code
     nav-gym compare --address auto --out results/comparison   # the same study on a running Ray cluster
     nav-gym compare --settings sparse --methods reference residual_sac --seeds 0 --timesteps 2000 \\
         --eval-episodes 5 --out /tmp/smoke                    # a smoke run
@@ -55,6 +56,9 @@ class Compare:
     replace_unreproduced: bool = False
     """A finished run whose model a video needs is rerun; if the rerun does not reproduce its held-out
     episodes, replace the run with it (its result.json keeps the replaced figures) instead of failing."""
+    rerun_other_commits: bool = False
+    """Rerun (and replace) the finished tasks that ran at another commit than the code that runs now, so that
+    every task of the study is at one commit, which the bar needs (the plan lists them either way)."""
 
     def run(self, process: bool = False) -> int:
         """Runs (or with --dry-run plans) the study; returns 0, or 1 if some task failed twice."""
@@ -70,7 +74,8 @@ class Compare:
                 positive_int("--cpus", self.cpus)
             failed = run_study(self.study, self.out, command=["nav-gym", "compare", *self.argv()],
                                address=self.address, num_cpus=self.cpus, dry_run=self.dry_run,
-                               replace_unreproduced=self.replace_unreproduced)
+                               replace_unreproduced=self.replace_unreproduced,
+                               rerun_other_commits=self.rerun_other_commits)
         except ValueError as error:
             raise CommandError(str(error)) from None
         except KeyboardInterrupt as stop:

@@ -2,7 +2,7 @@
 
 Per learned method: the mean over its finished seeds, and the range over seeds shaded (min to
 max). The built-in methods are horizontal lines at their held-out success rate, the reference's
-with its 95 % interval shaded. The curves' points come from each run's own evaluation env
+with its 95 % interval shaded, the oracle's (privileged) as the ceiling. The curves' points come from each run's own evaluation env
 (the validation seeds 50000 + i, ``curve_episodes`` episodes a point), the lines from the held-out episodes.
 """
 
@@ -63,7 +63,7 @@ def plot_learning_curves(out: Path, config: StudyConfig, setting: str, by: dict[
             continue
         style = "-" if method == "reference" else next(styles, "--")
         ax.axhline(100 * row["success_rate"], color="black", linestyle=style, linewidth=1.2 if style == "-" else 0.8,
-                   label=f"{method} (held out, {row['n']} episodes" + ("; band: 95 % CI)" if style == "-" else ")"))
+                   label=f"{METHODS[method].label} (held out, {row['n']} episodes" + ("; band: 95 % CI)" if style == "-" else ")"))
         if method == "reference":
             ax.axhspan(100 * row["success_rate_low"], 100 * row["success_rate_high"], color="black", alpha=0.08,
                        linewidth=0)

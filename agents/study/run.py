@@ -23,11 +23,13 @@ from pathlib import Path
 from typing import Any
 
 from agents.study import scheduling
-from agents.study.config import METHODS, StudyConfig, Task, append_event, comparable, is_done, plan, read_json
-from agents.study.report import source_commit, write_report
+from agents.study.config import (METHODS, StudyConfig, Task, append_event, comparable, env_kwargs, is_done, plan,
+                                 read_json)
+from agents.study.report import source_commit, stale_tasks, write_report
 from agents.study.tasks import commit, execute
 from agents.study.videos import NotReproduced, land_video, models_to_restore, replace_run, restore_model, video_jobs
 from agents.training.signals import interrupt_on_stop_signals
+from nav_gym.evaluation.certificates import find_certificate
 from nav_gym.evaluation.output import check_writable_folder
 from nav_gym.evaluation.suites import SETTINGS
 
@@ -77,11 +79,23 @@ def _hours(seconds: float) -> str:
     return f"{seconds / 60:.0f} min" if seconds < 5400 else f"{seconds / 3600:.1f} h"
 
 
-def _default_run_seconds(config: StudyConfig, per_episode: float) -> float:
-    """Returns the modelled seconds of one learned task: training, its curve's episodes, its held-out episodes."""
+SELECTED_MODELS = 2
+"""Models a selection is modelled to play on the validation seeds before a run is measured: the step-0 model and
+one candidate that beat it on its curve point (the others are screened out by the curve, agents.training.selection)."""
+
+
+def _episodes_per_run(config: StudyConfig, method: str) -> int:
+    """Returns the episodes one learned task plays besides training: the curve's, the selection's, the held-out
+    ones (twice with a selection: the shipped and the final model)."""
     points = config.timesteps // config.curve_every + 1
-    return config.timesteps / DEFAULT_TRAIN_STEPS_PER_SECOND + (points * config.curve_episodes
-                                                                + config.eval_episodes) * per_episode
+    selecting = METHODS[method].residual and config.select_episodes > 0
+    return (points * config.curve_episodes + (SELECTED_MODELS * config.select_episodes if selecting else 0)
+            + config.eval_episodes * (2 if selecting else 1))
+
+
+def _default_run_seconds(config: StudyConfig, method: str, per_episode: float) -> float:
+    """Returns the modelled seconds of one learned task: training and its episodes (:func:`_episodes_per_run`)."""
+    return config.timesteps / DEFAULT_TRAIN_STEPS_PER_SECOND + _episodes_per_run(config, method) * per_episode
 
 
 def run_seconds_model(walls: dict[tuple[str, str], list[float]]) -> Callable[[str, str], float | None]:
@@ -112,6 +126,16 @@ def run_seconds_model(walls: dict[tuple[str, str], list[float]]) -> Callable[[st
     return seconds
 
 
+def _plan_seconds(config: StudyConfig) -> float:
+    """Returns the median planning time of the oracle over the study's certified suites (0 without any)."""
+    times = []
+    for setting in config.settings:
+        certificate = find_certificate(config.env_id, config.robot, SETTINGS[setting][0], env_kwargs(config, setting))
+        if certificate is not None and certificate.data.get("plan_time_median_s") is not None:
+            times.append(float(certificate.data["plan_time_median_s"]))
+    return statistics.median(times) if times else 0.0
+
+
 def estimate(out: Path, config: StudyConfig, todo: Sequence[Task], cpus: int) -> list[str]:
     """Returns the lines of the cost estimate of `todo`: one per method and setting, evaluations, wall.
 
@@ -122,6 +146,7 @@ def estimate(out: Path, config: StudyConfig, todo: Sequence[Task], cpus: int) ->
     """
     walls: dict[tuple[str, str], list[float]] = {}
     episode_seconds: list[float] = []
+    builtin_seconds: dict[str, list[float]] = {}
     # Evidence is every finished task of this study's folder, not only the planned methods and settings:
     # `--methods pure_sac` still learns from residual SAC's runs how much longer a shelf run takes.
     everything = dataclasses.replace(config, methods=tuple(METHODS), settings=tuple(SETTINGS))
@@ -132,7 +157,9 @@ def estimate(out: Path, config: StudyConfig, todo: Sequence[Task], cpus: int) ->
         if task.seed is not None:
             walls.setdefault((task.method, task.setting), []).append(result["wall"])
         else:
-            episode_seconds.append(result["wall"] / max(result["episodes"], 1))
+            builtin_seconds.setdefault(task.method, []).append(result["wall"] / max(result["episodes"], 1))
+            if not METHODS[task.method].privileged:  # the oracle's planning is no measure of a learned policy's episode
+                episode_seconds.append(result["wall"] / max(result["episodes"], 1))
     per_episode = statistics.median(episode_seconds) if episode_seconds else DEFAULT_EVAL_SECONDS_PER_EPISODE
     model = run_seconds_model(walls)
     lines, total = [], 0.0
@@ -150,18 +177,28 @@ def estimate(out: Path, config: StudyConfig, todo: Sequence[Task], cpus: int) ->
                 if same_algo:
                     run_seconds, source = statistics.median(same_algo), f"{METHODS[method].algo}'s other runs"
                 else:
-                    run_seconds = _default_run_seconds(config, per_episode)
-                    source = f"modelled: {DEFAULT_TRAIN_STEPS_PER_SECOND:.0f} training steps/s plus the evaluation episodes"
+                    run_seconds = _default_run_seconds(config, method, per_episode)
+                    source = (f"modelled: {DEFAULT_TRAIN_STEPS_PER_SECOND:.0f} training steps/s plus "
+                              f"{_episodes_per_run(config, method)} episodes at {per_episode:.2f} s")
             total += len(runs) * run_seconds
             lines.append(f"  {method} on {setting}: {len(runs)} run(s) x ~{_hours(run_seconds)} ({source}; "
                          f"{config.timesteps / run_seconds:.1f} env steps/s) = {_hours(len(runs) * run_seconds)} "
                          "of one core")
-    builtins = [t for t in todo if t.seed is None]
-    if builtins:
-        seconds = len(builtins) * config.eval_episodes * per_episode
+    for method in config.methods:
+        builtins = [t for t in todo if t.seed is None and t.method == method]
+        if not builtins:
+            continue
+        measured = builtin_seconds.get(method)
+        if measured:
+            each, source = statistics.median(measured), "measured"
+        elif METHODS[method].privileged:
+            each, source = per_episode + _plan_seconds(config), "an episode plus the certified suites' median plan time"
+        else:
+            each, source = per_episode, "measured on the other built-ins" if episode_seconds else "modelled"
+        seconds = len(builtins) * config.eval_episodes * each
         total += seconds
-        lines.append(f"  built-in evaluations: {len(builtins)} x {config.eval_episodes} episodes x "
-                     f"{per_episode:.2f} s = {_hours(seconds)}")
+        lines.append(f"  {METHODS[method].label} evaluations: {len(builtins)} x {config.eval_episodes} episodes x "
+                     f"{each:.2f} s ({source}) = {_hours(seconds)}")
     wall = total / cpus
     lines.append(f"  total {_hours(total)} of compute on {cpus} CPU(s): ~{_hours(wall)} wall")
     return lines
@@ -169,11 +206,14 @@ def estimate(out: Path, config: StudyConfig, todo: Sequence[Task], cpus: int) ->
 
 def run_study(config: StudyConfig, out: Path, *, command: Sequence[str], address: str | None = None,
               num_cpus: int | None = None, dry_run: bool = False, attempts: int = 2,
-              replace_unreproduced: bool = False) -> int:
+              replace_unreproduced: bool = False, rerun_other_commits: bool = False) -> int:
     """Runs (or, with `dry_run`, plans and costs) the study in `out`; returns the number of failed tasks.
 
     A run whose model a video needs is rerun (:mod:`agents.study.videos`); with `replace_unreproduced`
     a rerun that does not reproduce it replaces it, else it is a failure.
+
+    The bar needs every task at one commit: a finished task that ran at another commit than the code that
+    runs now is listed ("rerun"); with `rerun_other_commits` it is run again and its results replaced.
 
     Raises ValueError if `out` holds a finished task of a different study (see agents.study.config.is_done), or,
     unless `dry_run`, if `out` cannot be written or Ray cannot be imported (checked before anything starts).
@@ -185,10 +225,20 @@ def run_study(config: StudyConfig, out: Path, *, command: Sequence[str], address
     command = portable_command(command)
     tasks = plan(config)
     done = [t for t in tasks if is_done(out, t)]
+    code = source_commit()
+    stale = stale_tasks(out, config, code) if done else {}
     todo = [t for t in tasks if t not in done]
-    print(f"study in {out}: {len(tasks)} task(s), {len(done)} done (skipped), {len(todo)} to run")
+    print(f"study in {out} on {config.env_id}: {len(tasks)} task(s), {len(done)} done (skipped), {len(todo)} to run"
+          + (f", {len(stale)} done at another commit than the code's {str(code)[:12]}" if stale else ""))
     for task in tasks:
-        print(f"  {'done ' if task in done else 'to do'} {task.label}")
+        if task.label in stale:
+            ran = str(stale[task.label] or "an unrecorded commit")[:12]
+            print(f"  rerun {task.label}: ran at {ran}; the one-commit bar needs it rerun"
+                  + (" (it will be)" if rerun_other_commits else " (--rerun-other-commits)"))
+        else:
+            print(f"  {'done ' if task in done else 'to do'} {task.label}")
+    if rerun_other_commits:
+        todo = [t for t in tasks if t not in done or t.label in stale]
     restores = models_to_restore(out, config) if config.video else []
     for task in restores:
         print(f"  rerun {task.label}: a video needs its model, which is not on this machine (models stay out of git); "
@@ -203,7 +253,7 @@ def run_study(config: StudyConfig, out: Path, *, command: Sequence[str], address
         # are cancelled, the stop is logged and the local Ray instance is shut down (below).
         with interrupt_on_stop_signals():
             _print_estimate(out, config, todo + restores, scheduling.cluster_cpus())
-            return _run(out, config, command, todo, attempts, replace_unreproduced)
+            return _run(out, config, command, todo, attempts, replace_unreproduced, set(stale) & {t.label for t in todo})
     finally:
         if started:
             import ray
@@ -218,7 +268,7 @@ def _print_estimate(out: Path, config: StudyConfig, todo: list[Task], cpus: int)
 
 
 def _run(out: Path, config: StudyConfig, command: list[str], todo: list[Task], attempts: int,
-         replace_unreproduced: bool) -> int:
+         replace_unreproduced: bool, reruns: set[str] = frozenset()) -> int:
     """Schedules `todo` (then the videos) on the connected Ray cluster, reports; returns the failed tasks."""
     out.mkdir(parents=True, exist_ok=True)
     shutil.rmtree(out / ".staging", ignore_errors=True)  # what an interrupted invocation was writing
@@ -241,7 +291,7 @@ def _run(out: Path, config: StudyConfig, command: list[str], todo: list[Task], a
     def on_result(label: str, files: dict[str, bytes]) -> None:
         task = next(t for t in todo if t.label == label)
         files, result = with_commit(files)
-        commit(out, task.directory, files)
+        commit(out, task.directory, files, replace=label in reruns)
         print(f"done {label} in {_hours(result['wall'])}: {result['successes']}/{result['episodes']} successes, "
               f"{result['collisions']} collisions", flush=True)
         _log(out, {"event": "done", "label": label, "wall": result["wall"]})

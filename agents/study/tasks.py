@@ -6,10 +6,13 @@ that folder onto the task's directory (:func:`commit`). A run therefore lands at
 ``result.json`` among the files, or not at all, and the same code runs on one machine or on a
 cluster whose nodes share no file system.
 
-A learned task: (1) the run, ``agents.training.run.main``, whose periodic evaluation (``eval/curve.csv``,
+A learned task: (1) the run, :func:`agents.training.run.train`, whose periodic evaluation (``eval/curve.csv``,
 :mod:`agents.training.periodic_evaluation`) starts at step 0 with the untrained policy (for a residual
-method, exactly the reference); (2) the final model on the held-out episodes. A built-in task is
-(2) only.
+method, exactly the reference) and, for a residual run with ``select_episodes`` > 0, ends with the model
+selection on the validation seeds (``selection.json``, :mod:`agents.training.selection`); (2) the shipped
+model (the run directory: the selection's choice, else the final model) on the held-out episodes
+(``episodes.csv``); (3) with a selection, the final model on the same episodes (``final/episodes.csv``), so
+the report puts the two side by side. A built-in task is (2) only.
 """
 
 from __future__ import annotations
@@ -25,15 +28,21 @@ import uuid
 from pathlib import Path
 from typing import Any
 
+from agents.rl.run_files import SELECTION_NAME, run_files
 from agents.study import adapter
 from agents.training.periodic_evaluation import read_curve
 from agents.training.settings import TrainSettings, command_line, settings_from_json
 from nav_gym.reporting import write_csv
 
-__all__ = ["execute", "commit", "curve_rows", "remove_orphaned_work_folders", "KEPT_RUN_FILES", "WORK_PREFIX"]
+__all__ = ["execute", "commit", "curve_rows", "remove_orphaned_work_folders", "KEPT_RUN_FILES", "WORK_PREFIX",
+           "FINAL"]
 
-KEPT_RUN_FILES = ("model.zip", "vecnormalize.pkl", "config.json")
-"""Files of a run directory that a study keeps (no replay buffer, no checkpoints, no best model)."""
+KEPT_RUN_FILES = ("model.zip", "vecnormalize.pkl", "config.json", SELECTION_NAME)
+"""Files of a run directory that a study keeps (no replay buffer, no checkpoints, no best model); with a
+selection also the chosen model and its statistics (:func:`_chosen_files`)."""
+
+FINAL = "final"
+"""Subfolder of a run's task with the final model's held-out episodes, when the run shipped a chosen model."""
 
 
 def curve_rows(curve_csv: Path) -> list[dict[str, Any]]:
@@ -63,14 +72,33 @@ def _read_files(folder: Path, names: list[str]) -> dict[str, bytes]:
     return {name: (folder / name).read_bytes() for name in names if (folder / name).is_file()}
 
 
-def _evaluate(spec: dict[str, Any], policy: str, model: Path | None, work: Path) -> tuple[dict[str, bytes], dict]:
+def _chosen_files(run: Path) -> dict[str, bytes]:
+    """Returns the files of the model the run's selection chose (relative to the run), if it is not model.zip."""
+    if not (run / SELECTION_NAME).is_file():
+        return {}
+    files = run_files(run)
+    return {os.path.relpath(path, run): Path(path).read_bytes() for path in (files.model, files.vecnormalize)
+            if Path(path).is_file() and Path(path).parent != run}
+
+
+def _chosen(run: Path) -> dict[str, Any] | None:
+    """Returns what selection.json says of the chosen model (model, steps, reason), None without a selection."""
+    if not (run / SELECTION_NAME).is_file():
+        return None
+    chosen = json.loads((run / SELECTION_NAME).read_text(encoding="utf-8"))["chosen"]
+    return {key: chosen.get(key) for key in ("model", "steps", "reason")}
+
+
+def _evaluate(spec: dict[str, Any], policy: str, model: Path | None, work: Path,
+              prefix: str = "") -> tuple[dict[str, bytes], dict]:
+    """Plays the held-out episodes; returns the files to keep (under `prefix`) and the facts of result.json."""
     start = time.perf_counter()
-    folder = work / "eval"
+    folder = work / f"eval{prefix.replace('/', '_')}"
     records = adapter.held_out_episodes(policy, model, spec["scenario"], spec["robot"], spec["eval_episodes"],
                                                 spec["eval_seed"], spec["env_kwargs"], folder)
-    files = _read_files(folder, ["episodes.csv", "summary.csv"])
+    files = {prefix + name: content for name, content in _read_files(folder, ["episodes.csv", "summary.csv"]).items()}
     if (folder / "config.json").is_file():
-        files["eval_config.json"] = (folder / "config.json").read_bytes()
+        files[prefix + "eval_config.json"] = (folder / "config.json").read_bytes()
     steps = sum(int(r["steps"]) for r in records)
     return files, {"eval_wall": time.perf_counter() - start, "eval_env_steps": steps, **_summary(records)}
 
@@ -85,16 +113,25 @@ def _train(spec: dict[str, Any], directory: str, work: Path) -> tuple[dict[str, 
     if not (run / "model.zip").is_file():
         raise RuntimeError(f"training finished without writing {run / 'model.zip'}")
     _scrub_config(run / "config.json", directory, settings)
-    files = _read_files(run, list(KEPT_RUN_FILES))
+    files = {**_read_files(run, list(KEPT_RUN_FILES)), **_chosen_files(run)}
     rows = curve_rows(run / "eval" / "curve.csv")
     write_csv(rows, work / "curve.csv")
     files["curve.csv"] = (work / "curve.csv").read_bytes()
-    eval_files, evaluation = _evaluate(spec, f"{directory}/model.zip", run / "model.zip", work)
-    files.update(eval_files)
-    files["train.log"] = log.read_bytes()
+    chosen = _chosen(run)
     timing = {"train_wall": train_wall,
               "train_env_steps_per_second": spec["timesteps"] / train_wall}
-    return files, {**timing, **evaluation}
+    if chosen is None:  # no selection: the final model is the one reported
+        eval_files, evaluation = _evaluate(spec, f"{directory}/model.zip", run / "model.zip", work)
+        files.update(eval_files)
+        files["train.log"] = log.read_bytes()
+        return files, {**timing, **evaluation}
+    eval_files, evaluation = _evaluate(spec, directory, run, work)  # the run directory: the chosen model
+    final_files, final = _evaluate(spec, f"{directory}/model.zip", run / "model.zip", work, prefix=f"{FINAL}/")
+    files.update(eval_files)
+    files.update(final_files)
+    files["train.log"] = log.read_bytes()
+    return files, {**timing, **evaluation, "chosen": chosen,
+                   "final": {key: final[key] for key in ("episodes", "successes", "collisions", "eval_wall")}}
 
 
 def _video(spec: dict[str, Any], model_files: dict[str, bytes] | None, work: Path) -> tuple[dict[str, bytes], dict]:
@@ -103,7 +140,7 @@ def _video(spec: dict[str, Any], model_files: dict[str, bytes] | None, work: Pat
         for name, content in model_files.items():
             (work / "model" / name).parent.mkdir(parents=True, exist_ok=True)
             (work / "model" / name).write_bytes(content)
-        model = work / "model" / "model.zip"
+        model = work / "model" if SELECTION_NAME in model_files else work / "model" / "model.zip"
     record, frames, fps = adapter.render_episode(spec["policy"], model, spec["scenario"], spec["robot"],
                                                        spec["reset_seed"], spec["env_kwargs"])
     path = adapter.write_video(frames, work / "video.mp4", fps)

@@ -1,7 +1,8 @@
 """The study's videos: every method on the same held-out episode of a setting, and the models they need.
 
 The episode of a setting is the first held-out episode the reference fails (episode 0 if it fails
-none). A learned method is rendered from its first finished seed. Models stay out of git (they
+none). A learned method is rendered from its first finished seed: its shipped model (the one its
+``selection.json`` chose, else the final model). Models stay out of git (they
 are megabytes each), so a study resumed on another machine may hold a run's results without its
 model: such a model is *restored* by running the same task again and keeping its model only if
 the rerun reproduces the committed held-out episodes byte for byte (training is deterministic
@@ -23,6 +24,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from agents.rl.run_files import SELECTION_NAME, run_files
 from agents.training.checkpoints import atomic_write
 from agents.study.config import METHODS, StudyConfig, Task, env_kwargs, plan, read_json, write_json_atomic
 from agents.study.tasks import KEPT_RUN_FILES, commit
@@ -32,8 +34,34 @@ __all__ = ["reference_failure", "video_jobs", "models_to_restore", "restore_mode
            "replaced_runs",
            "land_video", "video_status", "NotReproduced", "MODEL_FILES"]
 
-MODEL_FILES = tuple(name for name in KEPT_RUN_FILES if name != "config.json")
-"""The kept files of a run that git does not hold (.gitignore) and a video needs; config.json is committed."""
+MODEL_FILES = tuple(name for name in KEPT_RUN_FILES if name not in ("config.json", SELECTION_NAME))
+"""The kept files of a run that git does not hold (.gitignore) and a video needs; config.json and selection.json
+are committed. A chosen model lies in the run's ``eval/models/`` (:data:`CHOSEN_MODELS`)."""
+
+CHOSEN_MODELS = "eval/models"
+"""Where a run's kept candidate models lie (agents.training.periodic_evaluation), the chosen one among them."""
+
+
+def _selected(run: Path) -> bool:
+    return (run / SELECTION_NAME).is_file()
+
+
+def _model_files(run: Path) -> list[str]:
+    """Returns the files (relative to `run`) a video of its shipped model needs, those present."""
+    names = [n for n in KEPT_RUN_FILES if (run / n).is_file()]
+    if (run / CHOSEN_MODELS).is_dir():
+        names += sorted(str(p.relative_to(run)) for p in (run / CHOSEN_MODELS).iterdir() if p.is_file())
+    return names
+
+
+def _has_model(run: Path) -> bool:
+    """True if this machine holds the shipped model of `run` (the chosen one, else model.zip)."""
+    if not _selected(run):
+        return (run / "model.zip").is_file()
+    try:
+        return Path(run_files(run).model).is_file()
+    except (FileNotFoundError, ValueError):
+        return False
 
 
 def reference_failure(out: Path, setting: str) -> tuple[int, str]:
@@ -64,7 +92,8 @@ def _wanted(out: Path, config: StudyConfig) -> list[tuple[str, dict[str, Any], s
                 if not done:
                     continue
                 model = f"runs/{setting}/{method}/seed{done[0]}"
-            spec = {"kind": "video", "policy": method if model is None else f"{model}/model.zip",
+            policy = method if model is None else (model if _selected(out / model) else f"{model}/model.zip")
+            spec = {"kind": "video", "policy": policy,
                     "scenario": SETTINGS[setting][0], "robot": config.robot, "env_kwargs": env_kwargs(config, setting),
                     "episode": episode, "reset_seed": config.eval_seed + episode, "chosen": why}
             wanted.append((f"{setting}-{method}", spec, model))
@@ -86,7 +115,7 @@ def models_to_restore(out: Path, config: StudyConfig) -> list[Task]:
     tasks = {t.directory: t for t in plan(config)}
     index = _read_index(out)
     return [tasks[model] for name, spec, model in _wanted(out, config)
-            if model is not None and not _is_kept(out, index, name, spec) and not (out / model / "model.zip").is_file()]
+            if model is not None and not _is_kept(out, index, name, spec) and not _has_model(out / model)]
 
 
 class NotReproduced(RuntimeError):
@@ -116,9 +145,10 @@ def restore_model(out: Path, task: Task, files: dict[str, bytes]) -> None:
         raise NotReproduced(f"the rerun of {task.label} did not reproduce its committed held-out episodes "
                             f"({rerun} successes against {committed}): its model is not the reported one, "
                             "so it is not kept")
-    for name in MODEL_FILES:
-        if name in files:
-            atomic_write(str(folder / name), lambda tmp, content=files[name]: Path(tmp).write_bytes(content))
+    for name, content in files.items():
+        if name in MODEL_FILES or name.startswith(CHOSEN_MODELS + "/"):
+            (folder / name).parent.mkdir(parents=True, exist_ok=True)
+            atomic_write(str(folder / name), lambda tmp, content=content: Path(tmp).write_bytes(content))
 
 
 def replace_run(out: Path, task: Task, files: dict[str, bytes], why: str) -> dict[str, Any]:
@@ -157,10 +187,9 @@ def video_jobs(out: Path, config: StudyConfig) -> list[tuple[str, tuple]]:
     index = _read_index(out)
     jobs = []
     for name, spec, model in _wanted(out, config):
-        if _is_kept(out, index, name, spec) or (model is not None and not (out / model / "model.zip").is_file()):
+        if _is_kept(out, index, name, spec) or (model is not None and not _has_model(out / model)):
             continue
-        files = None if model is None else {n: (out / model / n).read_bytes() for n in KEPT_RUN_FILES
-                                            if (out / model / n).is_file()}
+        files = None if model is None else {n: (out / model / n).read_bytes() for n in _model_files(out / model)}
         jobs.append((name, (name, "videos", spec, files)))
     return jobs
 
