@@ -43,11 +43,13 @@ def test_the_default_study_and_its_runs_typed_settings():
         (s, m) for s in settings for m in ("reference", "no_null_space", "no_obstacles", "oracle")}
     assert METHODS["oracle"].privileged and not METHODS["oracle"].learned
     assert METHODS["oracle"].label == "oracle (privileged)"
-    # The built-in evaluations first, then whole methods: the default residual on sparse and cluttered first
-    # (the residual learner's go/no-go), then shelf, then the set-point residual, then pure SAC.
+    # The built-in evaluations first, then the go/no-go's runs (the default residual on sparse, the set-point
+    # residual and the default residual on cluttered), then the other runs method by method.
     assert tasks[:len(builtins)] == builtins
-    assert [t.label for t in runs] == [f"{s}/{m}/seed{k}" for m in ("residual_sac", "residual_sac_setpoint", "pure_sac")
-                                       for s in settings for k in (0, 1, 2)]
+    first = [("sparse", "residual_sac"), ("cluttered", "residual_sac_setpoint"), ("cluttered", "residual_sac")]
+    rest = [(s, m) for m in ("residual_sac", "residual_sac_setpoint", "pure_sac") for s in settings
+            if (s, m) not in first]
+    assert [t.label for t in runs] == [f"{s}/{m}/seed{k}" for s, m in first + rest for k in (0, 1, 2)]
     for task in tasks:
         assert task.spec["env_id"] == "NavGym/RedundantArmNav-v2" and task.spec["robot"] == "kuka_iiwa"
         assert (task.spec["eval_episodes"], task.spec["eval_seed"]) == (100, DEFAULT_SEED)  # the same 100 for all

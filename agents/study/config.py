@@ -85,10 +85,14 @@ METHODS: dict[str, Method] = {
 learner's defaults), ``residual_sac_setpoint`` the set-point residual (``--residual-family setpoint``)."""
 
 DEFAULT_METHODS = REFERENCE_POLICIES + ("oracle", "residual_sac", "residual_sac_setpoint", "pure_sac")
-"""The default study's methods; the learned ones are planned in this order (the default residual first: its
-sparse and cluttered runs are the residual learner's go/no-go)."""
+"""The default study's methods; the learned ones are planned in this order, after the :data:`FIRST_RUNS`."""
 
 DEFAULT_SETTINGS = ("sparse", "cluttered", "shelf")
+
+FIRST_RUNS = (("residual_sac", "sparse"), ("residual_sac_setpoint", "cluttered"), ("residual_sac", "cluttered"))
+"""(method, setting) pairs whose runs are planned before all others, in this order: the residual learner's
+go/no-go (the default residual must hold the reference on sparse; a learned residual must beat it on cluttered,
+where the set-point residual is the one measured to), so that a study cut short holds them first."""
 
 V1_METHODS = ("residual_sac", "pure_sac", "residual_td3") + REFERENCE_POLICIES
 
@@ -244,21 +248,22 @@ def plan(config: StudyConfig) -> list[Task]:
             method = METHODS[method_name]
             if not method.learned:
                 tasks.append(Task(name, method_name, None, {"kind": "evaluate", "policy": method_name, **common}))
-    # Runs method by method, in the order of config.methods (the default residual first), each setting in the
-    # order of config.settings (sparse and cluttered first, the go/no-go of the residual learner): Ray starts
-    # tasks in the order they are submitted, so a study cut short holds whole methods, not whole settings.
-    for method_name in config.learned:
+    # Runs: the FIRST_RUNS pairs first, then method by method in the order of config.methods, each setting in
+    # the order of config.settings. Ray starts tasks in the order they are submitted, so a study cut short
+    # holds the go/no-go's runs and then whole methods.
+    pairs = [(m, name) for m, name in FIRST_RUNS if m in config.learned and name in config.settings]
+    pairs += [(m, name) for m in config.learned for name in config.settings if (m, name) not in pairs]
+    for method_name, name in pairs:
         method = METHODS[method_name]
-        for name in config.settings:
-            scenario, _ = SETTINGS[name]
-            for seed in config.seeds:
-                spec = {"kind": "train", "algo": method.algo, "residual": method.residual, "seed": seed,
-                        "timesteps": config.timesteps,
-                        "train": settings_json(train_settings(config, name, method, seed)),
-                        "env_id": config.env_id, "robot": config.robot, "scenario": scenario,
-                        "env_kwargs": env_kwargs(config, name), "eval_episodes": config.eval_episodes,
-                        "eval_seed": config.eval_seed}
-                tasks.append(Task(name, method_name, seed, spec))
+        scenario, _ = SETTINGS[name]
+        for seed in config.seeds:
+            spec = {"kind": "train", "algo": method.algo, "residual": method.residual, "seed": seed,
+                    "timesteps": config.timesteps,
+                    "train": settings_json(train_settings(config, name, method, seed)),
+                    "env_id": config.env_id, "robot": config.robot, "scenario": scenario,
+                    "env_kwargs": env_kwargs(config, name), "eval_episodes": config.eval_episodes,
+                    "eval_seed": config.eval_seed}
+            tasks.append(Task(name, method_name, seed, spec))
     return tasks
 
 
