@@ -1,7 +1,8 @@
 """nav_gym: set-point navigation of a redundant arm with finite-range sensors (Gymnasium + PyBullet).
 
-Importing the package registers ``NavGym/RedundantArmNav-v1`` (the current defaults) and
-``NavGym/RedundantArmNav-v0`` (the first release's defaults; see :mod:`nav_gym.versions`).
+Importing the package registers ``NavGym/RedundantArmNav-v2`` (the current defaults),
+``NavGym/RedundantArmNav-v1`` and ``NavGym/RedundantArmNav-v0`` (the earlier releases' defaults; see
+:mod:`nav_gym.versions`).
 """
 
 import os
@@ -35,9 +36,9 @@ _moved.install()  # module paths of earlier layouts keep importing (nav_gym._mov
 
 from nav_gym.envs.env import DEFAULT_MAX_EPISODE_STEPS, RedundantArmNavEnv  # noqa: E402
 
-from nav_gym.versions import ENV_ID, ENV_ID_V0, ENV_IDS  # noqa: E402
+from nav_gym.versions import ENV_ID, ENV_ID_V0, ENV_ID_V1, ENV_IDS  # noqa: E402
 
-__all__ = ["RedundantArmNavEnv", "ENV_ID", "ENV_ID_V0"]
+__all__ = ["RedundantArmNavEnv", "ENV_ID", "ENV_ID_V1", "ENV_ID_V0"]
 __version__ = "0.1.0"
 
 for _env_id, _settings in ENV_IDS.items():

@@ -6,6 +6,13 @@ produced on it can still be reproduced with ``gym.make(<old id>)``; keywords giv
 still override them.
 
 ## Version History
+* ``v2``: a solid floor and a solid arm (listed in ``V1_SETTINGS``, whose values are v1's). The
+  floor z = 0 is a collision body and contact with it a collision (``floor_collision``); contact
+  between two links outside the robot's allowed-collision matrix (neighbours, and pairs touching
+  in the home pose: :mod:`nav_gym.sim.collision`) is a collision (``self_collision``). ``info`` says
+  which kind (``collision_obstacle``, ``collision_floor``, ``collision_self``), the evaluation
+  counts each, and the reset's start configuration and goal witness keep clear of both. On v0
+  and v1 the floor is drawn only and links pass through each other, as before.
 * ``v1``: every changed default of v1 (listed in ``V0_SETTINGS``, whose values are
   v0's). The progress reward (``reward_type="progress"``, ``collision_penalty`` and
   ``boundary_penalty`` 30 and 40), and leaving the workspace sphere ends the episode
@@ -25,10 +32,13 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["ENV_ID", "ENV_ID_V0", "ENV_IDS", "V0_SETTINGS", "settings_of"]
+__all__ = ["ENV_ID", "ENV_ID_V1", "ENV_ID_V0", "ENV_IDS", "V1_SETTINGS", "V0_SETTINGS", "settings_of"]
 
-ENV_ID = "NavGym/RedundantArmNav-v1"
+ENV_ID = "NavGym/RedundantArmNav-v2"
 """The current id: training and evaluation default to it."""
+
+ENV_ID_V1 = "NavGym/RedundantArmNav-v1"
+"""The second id, kept so that results produced on it can be reproduced."""
 
 ENV_ID_V0 = "NavGym/RedundantArmNav-v0"
 """The first id, kept so that results produced on it can be reproduced."""
@@ -52,7 +62,14 @@ V0_SETTINGS: dict[str, Any] = {
 }
 """EnvConfig fields whose default changed in v1, with their v0 values (the v0 id's registered kwargs)."""
 
-ENV_IDS: dict[str, dict[str, Any]] = {ENV_ID_V0: V0_SETTINGS, ENV_ID: {}}
+V1_SETTINGS: dict[str, Any] = {
+    # A solid floor and a solid arm: v1 let the arm pass through the floor and through itself.
+    "floor_collision": False,
+    "self_collision": False,
+}
+"""EnvConfig fields whose default changed in v2, with their v1 values (the v1 id's registered kwargs)."""
+
+ENV_IDS: dict[str, dict[str, Any]] = {ENV_ID_V0: {**V1_SETTINGS, **V0_SETTINGS}, ENV_ID_V1: dict(V1_SETTINGS), ENV_ID: {}}
 """Every registered id and the settings it is registered with."""
 
 

@@ -17,16 +17,16 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from nav_gym.evaluation import evaluate
-from nav_gym.versions import V0_SETTINGS
+from nav_gym.versions import ENV_ID_V0, ENV_ID_V1, settings_of
 
 GOLDEN = Path(__file__).resolve().parents[1] / "tests" / "golden"
 
-# name -> (policy, scenarios, robot, episodes, env_kwargs)
+# name -> (policy, scenarios, robot, episodes, env_kwargs): each case on the settings of its id
 CASES = {
-    "reference-iiwa-v1": ("reference", ["sparse", "cluttered", "shelf"], "kuka_iiwa", 3, {}),
-    "reference-panda-v1": ("reference", ["sparse", "cluttered"], "panda", 2, {}),
-    "reference_as_printed-iiwa-v1": ("reference_as_printed", ["cluttered"], "kuka_iiwa", 2, {}),
-    "reference-iiwa-v0": ("reference", ["sparse"], "kuka_iiwa", 2, dict(V0_SETTINGS)),
+    "reference-iiwa-v1": ("reference", ["sparse", "cluttered", "shelf"], "kuka_iiwa", 3, settings_of(ENV_ID_V1)),
+    "reference-panda-v1": ("reference", ["sparse", "cluttered"], "panda", 2, settings_of(ENV_ID_V1)),
+    "reference_as_printed-iiwa-v1": ("reference_as_printed", ["cluttered"], "kuka_iiwa", 2, settings_of(ENV_ID_V1)),
+    "reference-iiwa-v0": ("reference", ["sparse"], "kuka_iiwa", 2, settings_of(ENV_ID_V0)),
 }
 SEED = 100000
 

@@ -54,7 +54,7 @@ MAX_SETTLE_STEPS = 100_000
 """Most physics steps a reset's settle may take (settle_time * physics_frequency): about 2.5 s of
 wall time at the 25 us a physics step costs on the reference machine; the default takes 1000."""
 BOOL_FIELDS = ("randomize_dynamics", "terminate_on_collision", "terminate_on_boundary", "gravity_warm_start",
-               "gravity_compensation", "clearance_metric")
+               "gravity_compensation", "clearance_metric", "floor_collision", "self_collision")
 _TRUE_TEXT = ("true", "1", "yes", "on")
 _FALSE_TEXT = ("false", "0", "no", "off")
 
@@ -146,6 +146,12 @@ class EnvConfig:
     clearance_metric: bool = True
     # Simulator blow-up guard: |dq| above this multiple of the velocity limits is unstable.
     unstable_velocity_factor: float = 10.0
+    # A solid floor and a solid arm (v2; v0 and v1: False, where the floor is drawn only and links pass
+    # through each other): contact with the plane z = 0, or between two links outside the robot's
+    # allowed-collision matrix, is a collision (info["collision_floor"], info["collision_self"]), and the
+    # reset's start and goal configurations keep clear of both (nav_gym.sim.collision, nav_gym.sim.scenes).
+    floor_collision: bool = True
+    self_collision: bool = True
 
     def __post_init__(self) -> None:
         _choice("robot", self.robot, tuple(sorted(ROBOTS)))
@@ -287,6 +293,12 @@ class EnvConfig:
                 f"inertias down to {scale} x nominal (mass_scale_range, inertia_scale_range) and joint damping up "
                 f"to {damping} (joint_damping_range); raise physics_frequency above about {lowest:.0f} Hz, or "
                 "narrow those ranges, or lower the gains")
+
+    @property
+    def solid_world(self) -> bool:
+        """Returns True if the floor or the arm itself counts as a collision (v2): ``info`` then tells the
+        kinds apart (``collision_obstacle``, ``collision_floor``, ``collision_self``)."""
+        return self.floor_collision or self.self_collision
 
     @property
     def max_goal_distance(self) -> float:

@@ -12,6 +12,7 @@ from gymnasium import spaces
 
 from nav_gym.control.actuation import PDController, RiseController, TrajectoryGenerator
 from nav_gym.envs.config import EnvConfig
+from nav_gym.sim.collision import FLOOR, SELF
 from nav_gym.control.modes import JOINT_LIMIT_HORIZON, JOINT_LIMIT_MARGIN, TorqueControl, VelocityControl, clip
 from nav_gym.kinematics.model import KinematicModel
 from nav_gym.envs.reset_options import check_reset_options
@@ -74,7 +75,10 @@ class RedundantArmNavEnv(gym.Env):
 
     ## Episode end
     Terminated on success (|x_e - x*| <= ``goal_tolerance``), if ``terminate_on_collision`` on
-    contact with an obstacle, and if ``terminate_on_boundary`` when a detection point leaves the
+    contact with an obstacle (v2, ``floor_collision`` and ``self_collision``: also with the floor
+    z = 0, or between two links outside the allowed-collision matrix, found at the end of each
+    control step; ``info["collision_obstacle"]``, ``["collision_floor"]``, ``["collision_self"]``
+    say which; ``nav_gym.sim.collision``), and if ``terminate_on_boundary`` when a detection point leaves the
     workspace sphere. Truncated by the time limit (``max_episode_steps`` of
     ``gym.make``) and when the simulation blows up (``info["sim_unstable"]``: a non-finite state,
     or a joint faster than ``unstable_velocity_factor`` times its rated speed, which no drive
@@ -105,7 +109,8 @@ class RedundantArmNavEnv(gym.Env):
         self.velocity_limits = self.robot.velocity_limit_array()
         self.torque_limits = self.robot.torque_limit_array()
         self.sim = Simulation(self.robot, cfg.physics_dt, gui=render_mode == "human", armature=cfg.armature,
-                              visual=render_mode is not None, friction_model=cfg.joint_friction_model)
+                              visual=render_mode is not None, friction_model=cfg.joint_friction_model,
+                              floor=cfg.floor_collision, self_collision=cfg.self_collision)
         self.sensing_world = SensingWorld()
         self.sensors = make_sensors(cfg, self.kinematic_model, self.sensing_world)
         self.sensor_geometry = {name: sensor.geometry for name, sensor in self.sensors.items()}
@@ -154,6 +159,7 @@ class RedundantArmNavEnv(gym.Env):
         self._unstable_speed = cfg.unstable_velocity_factor * self.velocity_limits
         self._violation_lower = self.kinematic_model.joint_lower + _JOINT_MARGIN
         self._violation_upper = self.kinematic_model.joint_upper - _JOINT_MARGIN
+        self._solid_world = cfg.solid_world
         self._goal32 = np.zeros(3, dtype=np.float32)
         self._previous_achieved_goal = np.zeros(3, dtype=np.float32)
         self.scene: Scene | None = None
@@ -210,7 +216,7 @@ class RedundantArmNavEnv(gym.Env):
             self.scene = self._scene_from_options(options)
         else:
             self.scene = sample_scene(self.np_random, self.config, self.kinematic_model, self.sim,
-                                      self.workspace_center)
+                                      self.workspace_center, self.sim.collision_checker)
         self.dynamics = self._draw_dynamics()
         self.sim.apply_dynamics(self.dynamics)
         self.sensing_world.set_obstacles(self.scene.obstacles)
@@ -256,7 +262,7 @@ class RedundantArmNavEnv(gym.Env):
         if not unstable:
             self._q, self._dq = q, dq
             self._sense()
-        info = self._metrics(stats.contact)
+        info = self._metrics(stats.contact, self.sim.solid_contacts(q) if self._solid_world else 0)
         info.update(tracking_error=tracking_error, torque_saturation=stats.torque_saturation,
                     control_effort=stats.control_effort, squared_tracking_error=stats.squared_tracking_error,
                     sim_unstable=unstable, too_fast=bool(unstable or (np.abs(dq) > self.velocity_limits).any()))
@@ -288,8 +294,9 @@ class RedundantArmNavEnv(gym.Env):
             "desired_goal": self._goal32.copy(),
         }
 
-    def _metrics(self, contact: bool) -> dict[str, Any]:
-        """Returns the ground-truth metrics of the current state for ``info``."""
+    def _metrics(self, contact: bool, solid: int = 0) -> dict[str, Any]:
+        """Returns the ground-truth metrics of the current state for ``info``: ``contact`` with an obstacle in some
+        physics step, ``solid`` the floor and self contacts at the step's end (``nav_gym.sim.collision``, v2)."""
         cfg = self.config
         x_points = self._x_points
         to_goal = x_points[-1] - self.scene.goal
@@ -303,14 +310,19 @@ class RedundantArmNavEnv(gym.Env):
         offsets = x_points - self.workspace_center
         radii = np.sqrt(np.add.reduce(offsets * offsets, axis=1))  # = np.linalg.norm(offsets, axis=1)
         q = self._q
-        return {
-            "is_success": bool(distance <= cfg.goal_tolerance and not contact),
-            "collision": bool(contact or clearance < 0.0),
+        obstacle = bool(contact or clearance < 0.0)
+        metrics = {
+            "is_success": bool(distance <= cfg.goal_tolerance and not (contact or solid)),
+            "collision": obstacle or bool(solid),
             "min_clearance": clearance,
             "distance_to_goal": distance,
             "boundary_violation": bool(radii.max() > cfg.workspace_radius),
             "joint_limit_violation": bool(((q <= self._violation_lower) | (q >= self._violation_upper)).any()),
         }
+        if self._solid_world:
+            metrics.update(collision_obstacle=obstacle, collision_floor=bool(solid & FLOOR),
+                           collision_self=bool(solid & SELF))
+        return metrics
 
     def _step_reward(self, obs: dict, info: dict) -> float:
         """Returns the reward from the observation's (float32) goals, exactly as compute_reward sees

@@ -23,6 +23,11 @@ steps, return              control steps taken, sum of rewards
 final_distance             ``info["distance_to_goal"]`` at the last step (m)
 outcome                    "success", "collision", "unstable", "timeout" (time limit) or
                            "terminated" (any other termination)
+collision_obstacle,        ``info["collision_<kind>"]`` at any step: which kinds of collision
+collision_floor,           the episode had (only where the floor or the arm itself is solid, v2:
+collision_self             ``EnvConfig.solid_world``; :mod:`nav_gym.sim.collision`)
+solvable                   whether the privileged planner solved this episode (its certificate,
+                           :mod:`nav_gym.evaluation.certificates`; added by the evaluation where one exists)
 =========================  ===================================================================
 """
 
@@ -37,13 +42,25 @@ import numpy as np
 from nav_gym.envs.config import EnvConfig
 from nav_gym.evaluation.policies import Diagnosed
 
-__all__ = ["RECORD_KEYS", "run_episode"]
+__all__ = ["RECORD_KEYS", "COLLISION_KIND_KEYS", "OPTIONAL_RECORD_KEYS", "record_keys", "run_episode"]
 
 RECORD_KEYS: tuple[str, ...] = (
     "policy", "scenario", "robot", "episode", "seed", "success", "collision", "boundary_violation",
     "joint_limit_violation", "sim_unstable", "time_to_goal", "path_length", "min_clearance", "control_effort",
     "rms_tracking_error", "steps", "return", "final_distance", "outcome")
 """The keys of an evaluation record, in the column order of episodes.csv ("episode" is the index in the suite)."""
+
+COLLISION_KIND_KEYS: tuple[str, ...] = ("collision_obstacle", "collision_floor", "collision_self")
+"""The kinds of collision a record counts where the floor or the arm itself is solid (v2)."""
+
+OPTIONAL_RECORD_KEYS: tuple[str, ...] = COLLISION_KIND_KEYS + ("solvable",)
+"""Keys a record has only in some evaluations, in their column order after RECORD_KEYS."""
+
+
+def record_keys(kinds: bool, solvable: bool) -> tuple[str, ...]:
+    """Returns the columns of an evaluation's records: RECORD_KEYS, then the collision kinds if ``kinds``
+    and ``solvable`` if ``solvable``."""
+    return RECORD_KEYS + (COLLISION_KIND_KEYS if kinds else ()) + (("solvable",) if solvable else ())
 
 
 def run_episode(env: gym.Env, policy: Any, seed: int, record_trace: bool = False, render: bool = False,
@@ -83,6 +100,7 @@ def run_episode(env: gym.Env, policy: Any, seed: int, record_trace: bool = False
     effort = 0.0
     squared_error = 0.0
     collision = boundary = joint_limit = unstable = False
+    kinds = dict.fromkeys(COLLISION_KIND_KEYS, False) if cfg.solid_world else {}
     state = None
     diagnostics = policy.diagnostics if record_trace and isinstance(policy, Diagnosed) else None
     terminated = truncated = False
@@ -108,6 +126,8 @@ def run_episode(env: gym.Env, policy: Any, seed: int, record_trace: bool = False
         boundary = boundary or bool(info["boundary_violation"])
         joint_limit = joint_limit or bool(info["joint_limit_violation"])
         unstable = unstable or bool(info["sim_unstable"])
+        for key in kinds:
+            kinds[key] = kinds[key] or bool(info[key])
         if record_trace:
             xs.append(x_e)
             distances.append(float(info["distance_to_goal"]))
@@ -149,6 +169,7 @@ def run_episode(env: gym.Env, policy: Any, seed: int, record_trace: bool = False
         "return": total_reward,
         "final_distance": float(info["distance_to_goal"]),
         "outcome": outcome,
+        **kinds,
     }
     trace = None
     if record_trace:

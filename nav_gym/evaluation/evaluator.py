@@ -16,6 +16,11 @@ independent of each other (the environment rebuilds its world at every reset), w
 ``workers > 1`` (spawned processes, each with its own environment and policy) gives records
 identical to ``workers=1``, and why a plot or video can replay an episode after the fact.
 
+Where a certificate of the suite exists (:mod:`nav_gym.evaluation.certificates`: which episodes
+the privileged planner solved), every record gains ``solvable`` and the summary the success among
+the solvable episodes; where the floor and the arm are solid (v2), the records count each kind of
+collision.
+
 With an output folder (:mod:`nav_gym.evaluation.output`) every finished episode is appended to
 episodes.csv at once; an interruption (Ctrl-C) leaves a valid partial result with its summary,
 and the same call again resumes it. Inputs are resolved and checked by :mod:`nav_gym.evaluation.runner`
@@ -38,7 +43,10 @@ import gymnasium as gym
 
 import nav_gym
 from nav_gym import reporting
+from nav_gym.evaluation.certificates import Certificate, find_certificate
+from nav_gym.evaluation.episode import record_keys
 from nav_gym.evaluation.output import EvaluationOutput, OutputError
+from nav_gym.evaluation.policies import PRIVILEGED_POLICIES
 from nav_gym.evaluation.progress import Progress
 from nav_gym.evaluation.runner import (DEFAULT_EPISODES, DEFAULT_SEED, DEFAULT_SUITE, RECORD_KEYS, Interrupted, Policy,
                                        PolicySpec, SetupError, _check_count, _init_worker, _run_in_worker, _Runner,
@@ -70,7 +78,7 @@ def _mp_context() -> multiprocessing.context.BaseContext:
 
 
 def _settings(spec: PolicySpec, scenarios: Sequence[str], runner: _Runner, episodes: int, seed: int,
-              out_dir: str | Path) -> dict:
+              out_dir: str | Path, certified: Mapping[str, Certificate | None]) -> dict:
     """Returns what defines an evaluation's records (a rerun with the same settings resumes); a saved
     model is named by its path relative to the output folder, so results carry no machine paths."""
     target = os.path.relpath(Path(spec.target).resolve(), Path(out_dir).resolve()) if spec.kind == "saved" else (
@@ -78,7 +86,9 @@ def _settings(spec: PolicySpec, scenarios: Sequence[str], runner: _Runner, episo
                                                          f"{getattr(spec.target, '__qualname__', spec.label)}")
     return {"policy": spec.label, "policy_kind": spec.kind, "policy_target": target, "scenarios": list(scenarios),
             "robot": runner.env_kwargs["robot"], "episodes": episodes, "seeds": [seed, seed + episodes - 1],
-            "env_id": runner.env_id, "env_kwargs": dict(runner.env_kwargs), "nav_gym_version": nav_gym.__version__}
+            "env_id": runner.env_id, "env_kwargs": dict(runner.env_kwargs), "nav_gym_version": nav_gym.__version__,
+            **({"certificates": {name: {"path": c.relative, "sha1": c.digest} for name, c in certified.items() if c}}
+               if any(certified.values()) else {})}
 
 
 def _play(runner: _Runner, spec: PolicySpec, tasks: list[tuple[str, int, int]], workers: int,
@@ -136,6 +146,12 @@ def _illustrate(runner: _Runner, output: EvaluationOutput, records: list[dict[st
                 output.note(reporting.plot_episode(trace, plot_path, title=title))
 
 
+def _summarise(records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Returns the summary rows of ``records`` (``nav_gym.reporting.aggregate``), each marked ``privileged`` if its
+    policy read the true scene (:data:`nav_gym.evaluation.policies.PRIVILEGED_POLICIES`)."""
+    return [{**row, "privileged": row["policy"] in PRIVILEGED_POLICIES} for row in reporting.aggregate(records)]
+
+
 def evaluate(
     policy_spec: str | Callable[[gym.Env], Policy] | PolicySpec = "reference",
     scenario: str | Sequence[str] | None = None,
@@ -184,10 +200,15 @@ def evaluate(
         default = (runner.trained_scenario,) if runner.trained_scenario else DEFAULT_SUITE
         scenarios = resolve_scenarios(scenario, default=default)
         order = [(name, i) for name in scenarios for i in range(episodes)]
+        certified = {name: find_certificate(runner.env_id, runner.env_kwargs["robot"], name, runner.env_kwargs)
+                     for name in scenarios}
+        solvable = {name: c.solvable for name, c in certified.items() if c is not None}
+        columns = record_keys(runner.pair(scenarios[0])[0].unwrapped.config.solid_world, bool(solvable))
         output = None
         if out_dir is not None:
             try:
-                output = EvaluationOutput.open(out_dir, _settings(spec, scenarios, runner, episodes, seed, out_dir), overwrite)
+                output = EvaluationOutput.open(out_dir, _settings(spec, scenarios, runner, episodes, seed, out_dir,
+                                                                  certified), overwrite, columns)
             except OutputError as error:
                 raise SetupError(str(error)) from None
         done = output.finished() if output is not None else set()
@@ -197,6 +218,8 @@ def evaluate(
                        done=len(order) - len(tasks), enabled=progress)
 
         def keep(record: dict[str, Any]) -> None:
+            if solvable:
+                record["solvable"] = solvable.get(record["scenario"], {}).get(record["seed"])
             results[(record["scenario"], record["episode"])] = record
             if output is not None:
                 output.append(record)
@@ -208,16 +231,16 @@ def evaluate(
             bar.close()
             if output is not None:
                 partial = output.sort_records(order)
-                output.write_summary(reporting.aggregate(partial) if partial else [])
+                output.write_summary(_summarise(partial) if partial else [])
                 output.write_config(complete=False)
             finished = len(output.done) if output is not None else len(results)
             raise Interrupted(finished, len(order), output.folder if output is not None else None) from None
         bar.close()
         if output is None:
             records = [results[key] for key in order]
-            return records, reporting.aggregate(records)
+            return records, _summarise(records)
         records = output.sort_records(order)
-        rows = reporting.aggregate(records)
+        rows = _summarise(records)
         output.write_summary(rows)
         if video or plots:
             _illustrate(runner, output, records, scenarios, video, plots)

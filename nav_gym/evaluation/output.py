@@ -4,7 +4,8 @@ Layout of ``--out``::
 
     config.json      the settings of the evaluation, "complete" (false while episodes are missing),
                      "episodes_done"
-    episodes.csv     one row per finished episode (columns :data:`nav_gym.evaluation.episode.RECORD_KEYS`),
+    episodes.csv     one row per finished episode (columns :data:`nav_gym.evaluation.episode.RECORD_KEYS`, then
+                     the optional ones the evaluation has: :func:`nav_gym.evaluation.episode.record_keys`),
                      appended and flushed as each episode ends; sorted (scenario, episode) when complete
     summary.csv, summary.json    the summary rows of the episodes so far (a partial run has them too)
     plots/, videos/  written once every episode is done
@@ -26,7 +27,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from nav_gym.evaluation.episode import RECORD_KEYS
+from nav_gym.evaluation.episode import OPTIONAL_RECORD_KEYS, RECORD_KEYS
 from nav_gym.reporting.result_files import jsonable, write_csv, write_json
 
 __all__ = ["OutputError", "EvaluationOutput", "OUTPUT_FILES", "read_records"]
@@ -35,7 +36,9 @@ OUTPUT_FILES = ("config.json", "episodes.csv", "summary.csv", "summary.json", "p
 """What an evaluation writes into its folder (and all that ``overwrite`` removes)."""
 
 _STATUS_KEYS = ("complete", "episodes_done")
-_BOOL_KEYS = ("success", "collision", "boundary_violation", "joint_limit_violation", "sim_unstable")
+_BOOL_KEYS = ("success", "collision", "boundary_violation", "joint_limit_violation", "sim_unstable",
+              "collision_obstacle", "collision_floor", "collision_self")
+_OPTIONAL_BOOL_KEYS = ("solvable",)  # "" where no certificate covers the episode
 _INT_KEYS = ("episode", "seed", "steps")
 _OPTIONAL_FLOAT_KEYS = ("time_to_goal", "rms_tracking_error")
 _FLOAT_KEYS = ("path_length", "min_clearance", "control_effort", "return", "final_distance")
@@ -63,6 +66,10 @@ def _parse(key: str, text: str) -> Any:
         if text not in ("True", "False"):
             raise ValueError(f"{key} must be True or False, got {text!r}")
         return text == "True"
+    if key in _OPTIONAL_BOOL_KEYS:
+        if text not in ("True", "False", ""):
+            raise ValueError(f"{key} must be True, False or empty, got {text!r}")
+        return None if text == "" else text == "True"
     if key in _INT_KEYS:
         return int(text)
     if key in _OPTIONAL_FLOAT_KEYS:
@@ -83,15 +90,17 @@ def read_records(path: Path) -> list[dict[str, Any]]:
         rows = list(csv.reader(handle))
     if not rows:
         return []
-    if tuple(rows[0]) != RECORD_KEYS:
+    columns = tuple(rows[0])
+    extra = columns[len(RECORD_KEYS):]
+    if columns[:len(RECORD_KEYS)] != RECORD_KEYS or extra != tuple(k for k in OPTIONAL_RECORD_KEYS if k in extra):
         raise OutputError(f"{path} has the columns {rows[0]}, not those of an evaluation")
     for number, row in enumerate(rows[1:], start=2):
-        if len(row) != len(RECORD_KEYS):
+        if len(row) != len(columns):
             if number == len(rows):
                 break  # an interrupted last write
-            raise OutputError(f"{path} line {number} has {len(row)} cells, expected {len(RECORD_KEYS)}")
+            raise OutputError(f"{path} line {number} has {len(row)} cells, expected {len(columns)}")
         try:
-            records.append({key: _parse(key, text) for key, text in zip(RECORD_KEYS, row)})
+            records.append({key: _parse(key, text) for key, text in zip(columns, row)})
         except ValueError as error:
             raise OutputError(f"{path} line {number}: {error}") from None
     return records
@@ -101,16 +110,20 @@ class EvaluationOutput:
     """One evaluation's output folder. Build it with :meth:`open`; then ``append`` each finished
     record and ``finish`` (or ``write_partial`` after an interruption)."""
 
-    def __init__(self, folder: Path, settings: dict[str, Any], done: list[dict[str, Any]]) -> None:
+    def __init__(self, folder: Path, settings: dict[str, Any], done: list[dict[str, Any]],
+                 columns: Sequence[str] = RECORD_KEYS) -> None:
         self.folder = folder
+        self.columns = tuple(columns)
         self.settings = settings
         self.done = done
         self.written: set[Path] = set()
         self._csv = self.folder / "episodes.csv"
 
     @classmethod
-    def open(cls, folder: str | Path, settings: Mapping[str, Any], overwrite: bool = False) -> "EvaluationOutput":
-        """Returns the output of an evaluation with ``settings`` (JSON-able) in ``folder``, checked and ready.
+    def open(cls, folder: str | Path, settings: Mapping[str, Any], overwrite: bool = False,
+             columns: Sequence[str] = RECORD_KEYS) -> "EvaluationOutput":
+        """Returns the output of an evaluation with ``settings`` (JSON-able) in ``folder``, checked and ready;
+        its records have the keys ``columns`` (:func:`nav_gym.evaluation.episode.record_keys`).
 
         Raises OutputError (one line) if ``folder`` is a file or not writable, or holds an earlier
         evaluation with other settings and ``overwrite`` is False.
@@ -142,7 +155,7 @@ class EvaluationOutput:
                                   "--out, or pass --overwrite to replace it")
             if (folder / "episodes.csv").exists():
                 done = read_records(folder / "episodes.csv")
-        output = cls(folder, settings, done)
+        output = cls(folder, settings, done, columns)
         output._start()
         return output
 
@@ -171,9 +184,9 @@ class EvaluationOutput:
         The record is kept in memory first: an interrupt (Ctrl-C) that lands during the write still
         finds it when the partial output is rewritten from memory (:meth:`sort_records`).
         """
-        self.done.append({key: record[key] for key in RECORD_KEYS})
+        self.done.append({key: record[key] for key in self.columns})
         with self._csv.open("a", newline="", encoding="utf-8") as handle:
-            csv.writer(handle).writerow([_cell(record[key]) for key in RECORD_KEYS])
+            csv.writer(handle).writerow([_cell(record[key]) for key in self.columns])
             handle.flush()
             os.fsync(handle.fileno())
 
@@ -181,9 +194,9 @@ class EvaluationOutput:
         tmp = self._csv.with_name(f".episodes.csv.tmp-{os.getpid()}")
         with tmp.open("w", newline="", encoding="utf-8") as handle:
             writer = csv.writer(handle)
-            writer.writerow(RECORD_KEYS)
+            writer.writerow(self.columns)
             for record in records:
-                writer.writerow([_cell(record[key]) for key in RECORD_KEYS])
+                writer.writerow([_cell(record[key]) for key in self.columns])
         os.replace(tmp, self._csv)
         self.written.add(self._csv)
 

@@ -8,7 +8,8 @@ imported until :func:`load_policy_factory` is called, so ``nav_gym`` never impor
 built on top of it (``baselines``, ``agents``): dependencies run one way, nav_gym <- baselines
 <- agents <- the command line.
 
-* :data:`POLICY_ENTRY_POINTS`: the built-in names (the reference controller and its ablations);
+* :data:`POLICY_ENTRY_POINTS`: the built-in names (the reference controller, its ablations and the
+  privileged oracle planner, :data:`PRIVILEGED_POLICIES`);
   :func:`register_policy` adds one.
 * :data:`SAVED_POLICY_LOADER`: the entry point that loads a saved policy from a path (a training
   run of ``train.py``); it returns an object with ``predict`` and, optionally, ``env_id`` and
@@ -26,7 +27,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Policy", "Diagnosed", "diagnostics_of", "POLICY_ENTRY_POINTS", "SAVED_POLICY_LOADER",
+__all__ = ["Policy", "Diagnosed", "diagnostics_of", "POLICY_ENTRY_POINTS", "PRIVILEGED_POLICIES", "SAVED_POLICY_LOADER",
            "register_policy", "load_entry_point", "load_policy_factory", "load_saved_policy"]
 
 
@@ -77,8 +78,13 @@ POLICY_ENTRY_POINTS: dict[str, str] = {
     "reference_as_printed": "baselines.ablations:AsPrintedPolicy",
     "no_null_space": "baselines.ablations:NoNullSpacePolicy",
     "no_obstacles": "baselines.ablations:NoObstaclesPolicy",
+    "oracle": "baselines.oracle:OraclePolicy",
 }
 """Built-in policy names and their entry points (an object with ``from_env(env)``)."""
+
+PRIVILEGED_POLICIES: frozenset[str] = frozenset({"oracle"})
+"""Registered policies that read the true scene (obstacles, start) instead of acting from observations alone:
+results label them "privileged" (``nav_gym.reporting.summary.policy_label``). Every other policy sees only observations."""
 
 SAVED_POLICY_LOADER = "agents.rl.loading:load_trained_policy"
 """Entry point of the function that loads a saved policy from a path."""

@@ -6,7 +6,9 @@ the arm at q(0) is at least ``START_CLEARANCE`` from every obstacle, the goal is
 r_s,min + ``GOAL_MARGIN`` from every obstacle surface, and the goal is reachable: damped
 least-squares IK finds a configuration within the joint limits that puts the end-effector on
 the goal with the arm clear of every obstacle (``q_goal`` in the scene is that witness; it is
-not given to policies).
+not given to policies). Where the floor and the arm itself are solid (v2: ``floor_collision``,
+``self_collision``), q(0) and the goal witness also keep ``CONTACT_CLEARANCE`` from the floor and
+between links outside the allowed-collision matrix (:class:`nav_gym.sim.collision.CollisionChecker`).
 
 Scenarios are registered by name in ``SCENARIOS``, the one mapping that ``EnvConfig`` validates
 ``scenario`` against and :func:`sample_scene` draws from (``tests/test_scenes.py`` iterates over it).
@@ -42,6 +44,7 @@ from nav_gym.sim.obstacles import Obstacle, box, distance_to_point, sphere
 
 if TYPE_CHECKING:  # config reads SCENARIOS from here, so this module must not import it
     from nav_gym.envs.config import EnvConfig
+    from nav_gym.sim.collision import CollisionChecker
     from nav_gym.kinematics.model import KinematicModel
     from nav_gym.sim.simulation import Simulation
 
@@ -51,6 +54,7 @@ __all__ = ["Scene", "SceneContext", "SCENARIOS", "scenario", "sample_scene", "TO
 TORUS_MAJOR_RADIUS = 0.5
 TORUS_MINOR_RADIUS = 0.3
 START_CLEARANCE = 0.1
+CONTACT_CLEARANCE = 0.01  # m: v2's q(0) and goal witness from the floor and between non-ACM links
 GOAL_MARGIN = 0.03
 MIN_GOAL_DISTANCE = 0.5
 START_NOISE = 0.3  # rad, uniform noise on the robot's home pose
@@ -73,8 +77,9 @@ class SceneContext:
     workspace centre x_w of (6), by default the shoulder)."""
 
     def __init__(self, config: EnvConfig, kinematics: KinematicModel, sim: Simulation,
-                 workspace_center: np.ndarray) -> None:
+                 workspace_center: np.ndarray, checker: CollisionChecker | None = None) -> None:
         self.config = config
+        self.checker = checker
         self.kinematics = kinematics
         self.sim = sim
         self.torus_center = workspace_center
@@ -104,14 +109,20 @@ class SceneContext:
         t = np.linspace(0.0, 1.0, per_segment, endpoint=False)[:, None, None]
         return (knots[:-1][None] + t * np.diff(knots, axis=0)[None]).reshape(-1, 3)
 
+    def clear_of_floor_and_self(self, q: np.ndarray) -> bool:
+        """Returns True if q keeps ``CONTACT_CLEARANCE`` from the floor and between non-ACM links (always
+        True where neither is solid)."""
+        return self.checker is None or self.checker.is_clear(q, 0.0, CONTACT_CLEARANCE, CONTACT_CLEARANCE)
+
     def reach(self, goal: np.ndarray, seeds: list[np.ndarray]) -> np.ndarray | None:
         """Returns an IK configuration that reaches ``goal`` within 2 mm with the arm clear of the
-        obstacles now in the simulator (true geometry), or None."""
+        obstacles now in the simulator (true geometry), and of the floor and itself where they are solid, or None."""
         for seed in seeds:
             q, residual = self.kinematics.inverse_kinematics(goal, seed, iterations=150)
             if residual < 2e-3:
                 self.sim.reset_joints(q)
-                if not self.sim.obstacle_ids or self.sim.min_clearance(0.05) > 0.005:
+                if ((not self.sim.obstacle_ids or self.sim.min_clearance(0.05) > 0.005)
+                        and self.clear_of_floor_and_self(q)):
                     return q
         return None
 
@@ -223,19 +234,22 @@ def _shelf(ctx: SceneContext, rng: np.random.Generator, q_start: np.ndarray) -> 
 
 
 def sample_scene(rng: np.random.Generator, config: EnvConfig, kinematics: KinematicModel,
-                 sim: Simulation, workspace_center: np.ndarray) -> Scene:
+                 sim: Simulation, workspace_center: np.ndarray, checker: CollisionChecker | None = None) -> Scene:
     """Returns a feasible scene for ``config.scenario`` (``SCENARIOS``) around ``workspace_center`` x_w,
-    the centre of the scenarios' half-torus; ``sim`` must hold the robot and no obstacles.
+    the centre of the scenarios' half-torus; ``sim`` must hold the robot and no obstacles; ``checker``
+    (v2) holds the robot and the floor, and checks q(0) and the goal witness against both.
 
     Leaves the accepted obstacles in ``sim``. Raises RuntimeError if no feasible scene is found
     in ``MAX_ATTEMPTS`` draws (which does not happen at the default settings).
     """
-    ctx = SceneContext(config, kinematics, sim, workspace_center)
+    ctx = SceneContext(config, kinematics, sim, workspace_center, checker)
     generate = SCENARIOS[config.scenario]
     margin = config.sensor_range_min + GOAL_MARGIN
     for _ in range(MAX_ATTEMPTS):
         q_start = ctx.sample_start(rng)
         if ctx.skeleton(q_start)[:, 2].min() < 0.05:  # keep the arm above the floor plane z = 0
+            continue
+        if not ctx.clear_of_floor_and_self(q_start):
             continue
         obstacles, goal = generate(ctx, rng, q_start)
         if goal is None or np.linalg.norm(goal - kinematics.end_effector(q_start)) < MIN_GOAL_DISTANCE:

@@ -22,6 +22,7 @@ import numpy as np
 import pybullet as p
 from nav_gym.sim.bullet_client import BulletClient
 
+from nav_gym.sim.collision import CollisionChecker, add_floor
 from nav_gym.sim.obstacles import Obstacle, create_obstacle_body
 from nav_gym.robots import RobotDescription
 
@@ -84,12 +85,14 @@ class Simulation:
     visual shapes only with ``visual`` (for rendering). ``build`` starts an episode's world;
     ``step(tau)`` applies joint torques for one physics step. The robot's default velocity motors
     are disabled (or, with ``friction_model="constraint"``, set to the joint's Coulomb friction),
-    so torque control is effective.
+    so torque control is effective. With ``floor`` or ``self_collision`` (v2) the world holds the
+    floor plane and a :class:`nav_gym.sim.collision.CollisionChecker` attached to it
+    (``collision_checker``): :meth:`solid_contacts` says whether the arm touches the floor or itself.
     """
 
     def __init__(self, robot: RobotDescription, physics_dt: float, gravity: float = -9.81,
                  gui: bool = False, armature: float = 0.0, visual: bool = False,
-                 friction_model: str = "constraint") -> None:
+                 friction_model: str = "constraint", floor: bool = False, self_collision: bool = False) -> None:
         if friction_model not in FRICTION_MODELS:
             raise ValueError(f"friction_model must be one of {list(FRICTION_MODELS)}, got {friction_model!r}")
         if friction_model == "smooth" and not armature > 0.0:
@@ -119,6 +122,9 @@ class Simulation:
         self._obstacle_boxes = np.zeros((0, 2, 3))
         self._collision_links: list[int] = []
         self.visual = bool(visual or gui)
+        self.floor = bool(floor)
+        self.self_collision = bool(self_collision)
+        self.collision_checker: CollisionChecker | None = None
         self._closed = False
 
     # ----------------------------------------------------------------- lifecycle
@@ -179,6 +185,10 @@ class Simulation:
         self._shapes_created = 0
         self._collision_links = [-1] + [link for link in self._all_links
                                         if c.getCollisionShapeData(self.robot_id, link)]
+        if self.floor or self.self_collision:
+            self.collision_checker = CollisionChecker(self.robot, self.floor, self.self_collision, client=c,
+                                                      body=self.robot_id,
+                                                      floor_body=add_floor(c) if self.floor else None)
 
     def add_obstacles(self, obstacles: list[Obstacle]) -> None:
         """Adds static obstacle bodies to the world."""
@@ -318,6 +328,11 @@ class Simulation:
     def in_contact(self) -> bool:
         """Returns True when the arm touches any obstacle (PyBullet contact points)."""
         return len(self.client.getContactPoints(self.robot_id)) > 0  # bodyA; positional, which the client passes on at no extra cost
+
+    def solid_contacts(self, q: np.ndarray) -> int:
+        """Returns ``nav_gym.sim.collision.FLOOR | SELF`` for the arm's contacts with the floor and with itself at its
+        current configuration q (0: none, and always 0 in a world where neither is solid)."""
+        return 0 if self.collision_checker is None else self.collision_checker.contact_mask(q)
 
     def min_clearance(self, max_distance: float) -> float:
         """Returns the true minimum distance (m) between the arm and the obstacles, capped at

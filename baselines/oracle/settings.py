@@ -1,0 +1,90 @@
+"""The oracle's settings: typed, with their defaults and their ranges, validated once at construction."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+__all__ = ["OracleSettings", "PLANNERS"]
+
+PLANNERS = ("rrt_connect",)
+"""The OMPL planners the oracle can run (``ompl.geometric.RRTConnect``)."""
+
+
+def _number(name: str, value: object, low: float, high: float, low_open: bool = False) -> None:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if not ok or not (low < value if low_open else low <= value) or not value <= high:
+        bracket = "(" if low_open else "["
+        raise ValueError(f"{name} must be a number in {bracket}{low:g}, {high:g}], got {value!r}")
+
+
+def _integer(name: str, value: object, low: int, high: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise ValueError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class OracleSettings:
+    """How the oracle plans (OMPL, in joint space) and follows its plan (``baselines.oracle``).
+
+    Validity (a configuration the planner may use): every link at least ``obstacle_clearance`` m
+    from the true obstacles and ``floor_clearance`` m above the floor, two links outside the
+    allowed-collision matrix at least ``self_clearance`` m apart (the floor and self rules apply
+    where the environment makes them solid: v2), every joint at least ``joint_margin`` rad inside
+    its limits. Motions are checked every ``motion_resolution`` rad (joint-space distance), the
+    path found is shortened by OMPL's path simplifier (run to convergence) and re-checked every
+    ``motion_resolution / 5`` rad; a path that fails the re-check is planned again with 2 mm more
+    clearance, at most twice.
+
+    Goal region: up to ``goal_configurations`` valid inverse-kinematics solutions for x*
+    (``nav_gym.kinematics.KinematicModel.inverse_kinematics`` from ``ik_restarts`` seeds: the
+    start, then uniform draws in the joint band), each at least ``goal_separation`` rad from the
+    others and within ``ik_tolerance`` m of x*.
+
+    Following: the path is timed so that each joint moves at most ``speed_fraction`` of its
+    velocity limit, and the action is that timed reference's velocity plus ``feedback_gain`` (1/s)
+    times its position error, over the velocity limits.
+
+    ``seed`` and the episode's scene fix OMPL's random numbers and the IK draws: the same episode
+    gives the same plan (as long as it is found within ``planning_time``).
+    """
+
+    planner: str = "rrt_connect"
+    planning_time: float = 20.0
+    obstacle_clearance: float = 0.01
+    floor_clearance: float = 0.01
+    self_clearance: float = 0.01
+    joint_margin: float = 0.02
+    motion_resolution: float = 0.01
+    extension_range: float = 0.0
+    goal_configurations: int = 10
+    ik_restarts: int = 150
+    goal_separation: float = 0.2
+    ik_tolerance: float = 1e-3
+    speed_fraction: float = 0.5
+    feedback_gain: float = 2.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.planner not in PLANNERS:
+            raise ValueError(f"planner must be one of {list(PLANNERS)}, got {self.planner!r}")
+        _number("planning_time", self.planning_time, 0.0, 3600.0, low_open=True)
+        for name in ("obstacle_clearance", "floor_clearance", "self_clearance"):
+            _number(name, getattr(self, name), 0.0, 0.2)
+        _number("joint_margin", self.joint_margin, 0.0, 0.5)
+        _number("motion_resolution", self.motion_resolution, 0.0, 0.1, low_open=True)
+        _number("extension_range", self.extension_range, 0.0, 100.0)
+        _integer("goal_configurations", self.goal_configurations, 1, 1000)
+        _integer("ik_restarts", self.ik_restarts, 1, 100_000)
+        if self.ik_restarts < self.goal_configurations:
+            raise ValueError(f"ik_restarts must be >= goal_configurations ({self.goal_configurations}), "
+                             f"got {self.ik_restarts}")
+        _number("goal_separation", self.goal_separation, 0.0, 10.0)
+        _number("ik_tolerance", self.ik_tolerance, 0.0, 0.01, low_open=True)
+        _number("speed_fraction", self.speed_fraction, 0.0, 1.0, low_open=True)
+        _number("feedback_gain", self.feedback_gain, 0.0, 100.0)
+        _integer("seed", self.seed, 0, 2**31 - 1)
+
+    def as_dict(self) -> dict:
+        """Returns the settings as a plain dict (for certificates and logs)."""
+        return dataclasses.asdict(self)
