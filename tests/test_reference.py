@@ -122,8 +122,10 @@ def test_config_is_frozen_and_from_env_takes_gains(env) -> None:
 
 
 def test_policies_registry() -> None:
+    from baselines.oracle import OraclePolicy
+
     assert POLICIES == {"reference": ReferencePolicy, "reference_as_printed": AsPrintedPolicy, "no_null_space": NoNullSpacePolicy,
-                        "no_obstacles": NoObstaclesPolicy}
+                        "no_obstacles": NoObstaclesPolicy, "oracle": OraclePolicy}
 
 
 # ----------------------------------------------------------------------------

@@ -164,7 +164,7 @@ def test_penalty_that_lets_ending_early_pay_is_refused(field):
 
 def test_v0_keeps_its_reward_and_v1_has_the_new_one():
     v0 = gym.make(nav_gym.ENV_ID_V0)
-    v1 = gym.make(nav_gym.ENV_ID)
+    v1 = gym.make(nav_gym.ENV_ID_V1)
     try:
         for key, value in V0_SETTINGS.items():
             assert getattr(v0.unwrapped.config, key) == value

@@ -10,11 +10,15 @@ One plan (:meth:`OraclePlanner.plan`):
    OMPL ``GoalStates``; none -> status ``"no_goal_configuration"``;
 2. RRT-Connect (``ompl.geometric.RRTConnect``) in the box of the joint limits less the margin,
    states valid per :meth:`OraclePlanner.valid`, motions checked every ``motion_resolution`` rad
-   (OMPL's discrete motion validator, resolution as a fraction of the space's extent), within what
-   is left of ``planning_time``; no exact solution -> ``"timeout"``;
+   (OMPL's discrete motion validator, resolution as a fraction of the space's extent), restarted
+   with the next seed every ``restart_checks`` validity checks (a tree that has not connected by
+   then rarely does: sampling planners' run times are heavy-tailed), until the plan's checks reach
+   ``check_budget`` (or the wall clock ``planning_time``); no exact solution -> ``"timeout"``;
 3. OMPL's path simplifier to convergence (``simplifyMax``: deterministic, unlike a timed run);
 4. a dense re-check every ``motion_resolution / 5`` rad; a failure plans again (from 2) with 2 mm
    more clearance, at most twice, then counts as ``"timeout"``.
+
+``Plan.attempts`` counts the RRT-Connect runs.
 
 OMPL's random numbers come from one process-wide seed, set before every plan (``ompl.util.RNG``;
 OMPL logs that seeding after the first draw will not make *its earlier* draws deterministic,
@@ -86,7 +90,9 @@ class Plan:
         goals: (m, n) the goal configurations the planner aimed at.
         plan_time: wall seconds spent (IK, planning, simplification and re-checks).
         seed: the OMPL seed used.
-        attempts: RRT-Connect runs (1 + the re-plans after a failed dense re-check).
+        attempts: RRT-Connect runs (restarts and re-plans after a failed dense re-check included).
+        checks: validity checks made.
+        ended_by: what ended an unsolved search: "checks" (the check budget), "time" (the wall clock) or "".
     """
 
     status: str
@@ -95,6 +101,8 @@ class Plan:
     plan_time: float
     seed: int
     attempts: int
+    checks: int
+    ended_by: str
 
     @property
     def solved(self) -> bool:
@@ -120,11 +128,13 @@ class OraclePlanner:
         self.upper = kinematics.joint_upper - settings.joint_margin
         self.n = kinematics.n_joints
         self._extra = 0.0  # clearance added by a re-plan
+        self.checks = 0  # validity checks of the current plan
 
     # ----------------------------------------------------------------- validity
     def valid(self, q: np.ndarray) -> bool:
         """Returns True if q is inside the joint band and keeps every clearance of the settings."""
         s, extra = self.settings, self._extra
+        self.checks += 1
         if (q < self.lower).any() or (q > self.upper).any():
             return False
         return self.checker.is_clear(q, s.obstacle_clearance + extra, s.floor_clearance + extra,
@@ -143,14 +153,30 @@ class OraclePlanner:
     # ----------------------------------------------------------------- goal region
     def goal_configurations(self, goal: np.ndarray, q_start: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Returns (m, n) valid IK solutions for x* = ``goal``, m <= goal_configurations, pairwise at least
-        goal_separation rad apart; the first seed is q(0), the others uniform in the joint band."""
+        goal_separation rad apart, the clearest first (the smallest of their obstacle, floor and self
+        clearances, up to 0.1 m: a goal deep in a narrow space is the hardest to connect).
+
+        IK runs ``ik_restarts`` times: from q(0), from q(0) turned about the base towards x*
+        (``facing``), then alternately from ``facing`` plus uniform noise of +-1 rad and from uniform
+        draws in the joint band."""
         s = self.settings
-        found: list[np.ndarray] = []
+        facing = q_start.copy()
+        shoulder = self.kinematics.shoulder()
+        facing[0] = np.clip(np.arctan2(goal[1] - shoulder[1], goal[0] - shoulder[0]), self.lower[0], self.upper[0])
+        solutions: list[tuple[float, int, np.ndarray]] = []
         for k in range(s.ik_restarts):
-            seed = q_start if k == 0 else rng.uniform(self.lower, self.upper)
+            if k < 2:
+                seed = (q_start, facing)[k]
+            elif k % 2 == 0:
+                seed = np.clip(facing + rng.uniform(-1.0, 1.0, self.n), self.lower, self.upper)
+            else:
+                seed = rng.uniform(self.lower, self.upper)
             q, residual = self.kinematics.inverse_kinematics(goal, seed, iterations=200, tolerance=s.ik_tolerance / 2)
-            if residual > s.ik_tolerance or not self.valid(q):
-                continue
+            if residual <= s.ik_tolerance and self.valid(q):
+                self.checks += 1
+                solutions.append((-self.checker.clearances(q, 0.1).minimum(), k, q))
+        found: list[np.ndarray] = []
+        for _, _, q in sorted(solutions, key=lambda item: item[:2]):
             if all(np.linalg.norm(q - other) >= s.goal_separation for other in found):
                 found.append(q)
                 if len(found) == s.goal_configurations:
@@ -169,35 +195,40 @@ class OraclePlanner:
         rng = np.random.default_rng([s.seed, key])
         self.checker.set_obstacles(obstacles)
         self._extra = 0.0
+        self.checks = 0
+        deadline = started + s.planning_time
         empty = np.zeros((0, self.n))
 
         def result(status: str, path: np.ndarray = empty, goals: np.ndarray = empty, attempts: int = 0) -> Plan:
-            return Plan(status, path, goals, time.perf_counter() - started, seed, attempts)
+            ended = "" if status != "timeout" else ("checks" if self.checks >= s.check_budget else "time")
+            return Plan(status, path, goals, time.perf_counter() - started, seed, attempts, self.checks, ended)
 
         if not self.valid(q_start):
             return result("invalid_start")
         goals = self.goal_configurations(np.asarray(goal, dtype=np.float64), q_start, rng)
         if not len(goals):
             return result("no_goal_configuration")
-        for attempt in range(1, MAX_RETRIES + 2):
-            left = s.planning_time - (time.perf_counter() - started)
-            if left <= 0.0:
-                return result("timeout", goals=goals, attempts=attempt - 1)
-            path = self._rrt_connect(base, geometric, util, q_start, goals, seed, left)
+        runs = retries = 0
+        while self.checks < s.check_budget and time.perf_counter() < deadline:
+            limit = min(s.check_budget, self.checks + (s.restart_checks or s.check_budget))
+            path = self._rrt_connect(base, geometric, util, q_start, goals, seed + runs, deadline, limit)
+            runs += 1
             if path is None:
-                return result("timeout", goals=goals, attempts=attempt)
+                continue
             if self.dense_clear(path):
-                return result("solved", path, goals, attempt)
+                return result("solved", path, goals, runs)
+            retries += 1
             self._extra += RETRY_CLEARANCE
             goals = np.array([g for g in goals if self.valid(g)]).reshape(-1, self.n)
-            if not self.valid(q_start) or not len(goals):
+            if retries > MAX_RETRIES or not self.valid(q_start) or not len(goals):
                 break
-        return result("timeout", goals=goals, attempts=MAX_RETRIES + 1)
+        return result("timeout", goals=goals, attempts=runs)
 
     def _rrt_connect(self, base: Any, geometric: Any, util: Any, q_start: np.ndarray, goals: np.ndarray, seed: int,
-                     budget: float) -> np.ndarray | None:
-        """Returns the simplified (k, n) path RRT-Connect finds within ``budget`` s, or None. Every OMPL object
-        lives inside this call (nanobind frees them when it returns)."""
+                     deadline: float, limit: int) -> np.ndarray | None:
+        """Returns the simplified (k, n) path RRT-Connect finds before the plan's checks reach ``limit`` or the
+        ``deadline`` (``time.perf_counter``) passes, or None. Every OMPL object lives inside this call (nanobind frees
+        them when it returns)."""
         n, s = self.n, self.settings
         level = util.getLogLevel()
         util.setLogLevel(util.LOG_NONE)
@@ -228,7 +259,8 @@ class OraclePlanner:
             if s.extension_range > 0.0:
                 planner.setRange(s.extension_range)
             setup.setPlanner(planner)
-            setup.solve(budget)
+            setup.solve(base.PlannerTerminationCondition(
+                lambda: self.checks >= limit or time.perf_counter() >= deadline))
             if not setup.haveExactSolutionPath():
                 return None
             path = setup.getSolutionPath()

@@ -7,7 +7,7 @@ no other policy may, plans a path in joint space under the environment's collisi
 the velocity actions every policy uses (:mod:`baselines.oracle.follower`). Results label it
 "privileged" (``nav_gym.evaluation.policies.PRIVILEGED_POLICIES``).
 
-An episode whose plan fails (no valid goal configuration, or no path within ``planning_time``) is
+An episode whose plan fails (no valid goal configuration, or no path within its budget) is
 an honest timeout: the policy holds still (a zero action, every step) and ``diagnostics()``
 reports ``plan_status``; it never raises.
 """
@@ -32,7 +32,7 @@ class OraclePolicy:
 
     Build it with :meth:`from_env`. ``predict`` follows the stable-baselines3 protocol for one
     observation; ``diagnostics()`` reports ``privileged`` (True), ``plan_status``, ``plan_time`` (s),
-    ``goal_configurations`` and ``waypoints`` of the episode's plan.
+    ``plan_checks``, ``goal_configurations`` and ``waypoints`` of the episode's plan.
     """
 
     privileged = True
@@ -86,7 +86,8 @@ class OraclePolicy:
         if self.plan is None:
             return {}
         return {"privileged": True, "plan_status": self.plan.status, "plan_time": self.plan.plan_time,
-                "goal_configurations": len(self.plan.goals), "waypoints": len(self.plan.path)}
+                "plan_checks": self.plan.checks, "goal_configurations": len(self.plan.goals),
+                "waypoints": len(self.plan.path)}
 
     def close(self) -> None:
         """Releases the planner's PyBullet client."""

@@ -45,12 +45,18 @@ class OracleSettings:
     velocity limit, and the action is that timed reference's velocity plus ``feedback_gain`` (1/s)
     times its position error, over the velocity limits.
 
-    ``seed`` and the episode's scene fix OMPL's random numbers and the IK draws: the same episode
-    gives the same plan (as long as it is found within ``planning_time``).
+    RRT-Connect restarts with the next seed every ``restart_checks`` validity checks (0: never).
+    Budget: at most ``check_budget`` validity checks per plan (IK, planning and re-checks: a
+    number, so that whether a plan is found does not depend on the machine's speed or load), and
+    at most ``planning_time`` s of wall clock as a backstop. ``seed`` and the episode's scene fix
+    OMPL's random numbers and the IK draws: the same episode gives the same plan (unless the wall
+    clock, not the check budget, ends the search).
     """
 
     planner: str = "rrt_connect"
-    planning_time: float = 20.0
+    check_budget: int = 400_000
+    restart_checks: int = 50_000
+    planning_time: float = 300.0
     obstacle_clearance: float = 0.01
     floor_clearance: float = 0.01
     self_clearance: float = 0.01
@@ -68,6 +74,8 @@ class OracleSettings:
     def __post_init__(self) -> None:
         if self.planner not in PLANNERS:
             raise ValueError(f"planner must be one of {list(PLANNERS)}, got {self.planner!r}")
+        _integer("check_budget", self.check_budget, 1, 10**9)
+        _integer("restart_checks", self.restart_checks, 0, 10**9)
         _number("planning_time", self.planning_time, 0.0, 3600.0, low_open=True)
         for name in ("obstacle_clearance", "floor_clearance", "self_clearance"):
             _number(name, getattr(self, name), 0.0, 0.2)

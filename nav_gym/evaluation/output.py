@@ -106,14 +106,21 @@ def read_records(path: Path) -> list[dict[str, Any]]:
     return records
 
 
+def _columns_of(record: Mapping[str, Any]) -> tuple[str, ...]:
+    """Returns RECORD_KEYS and the optional keys ``record`` has, in their column order."""
+    return RECORD_KEYS + tuple(key for key in OPTIONAL_RECORD_KEYS if key in record)
+
+
 class EvaluationOutput:
     """One evaluation's output folder. Build it with :meth:`open`; then ``append`` each finished
     record and ``finish`` (or ``write_partial`` after an interruption)."""
 
     def __init__(self, folder: Path, settings: dict[str, Any], done: list[dict[str, Any]],
-                 columns: Sequence[str] = RECORD_KEYS) -> None:
+                 columns: Sequence[str] | None = None) -> None:
         self.folder = folder
-        self.columns = tuple(columns)
+        if columns is None:  # the keys of the records kept, else of the first one appended
+            columns = _columns_of(done[0]) if done else None
+        self.columns = None if columns is None else tuple(columns)
         self.settings = settings
         self.done = done
         self.written: set[Path] = set()
@@ -121,9 +128,10 @@ class EvaluationOutput:
 
     @classmethod
     def open(cls, folder: str | Path, settings: Mapping[str, Any], overwrite: bool = False,
-             columns: Sequence[str] = RECORD_KEYS) -> "EvaluationOutput":
+             columns: Sequence[str] | None = None) -> "EvaluationOutput":
         """Returns the output of an evaluation with ``settings`` (JSON-able) in ``folder``, checked and ready;
-        its records have the keys ``columns`` (:func:`nav_gym.evaluation.episode.record_keys`).
+        its records have the keys ``columns`` (:func:`nav_gym.evaluation.episode.record_keys`; None: RECORD_KEYS and the
+        optional keys the first record has).
 
         Raises OutputError (one line) if ``folder`` is a file or not writable, or holds an earlier
         evaluation with other settings and ``overwrite`` is False.
@@ -184,6 +192,9 @@ class EvaluationOutput:
         The record is kept in memory first: an interrupt (Ctrl-C) that lands during the write still
         finds it when the partial output is rewritten from memory (:meth:`sort_records`).
         """
+        if self.columns is None:
+            self.columns = _columns_of(record)
+            self._rewrite_csv(self.done)
         self.done.append({key: record[key] for key in self.columns})
         with self._csv.open("a", newline="", encoding="utf-8") as handle:
             csv.writer(handle).writerow([_cell(record[key]) for key in self.columns])
@@ -194,7 +205,7 @@ class EvaluationOutput:
         tmp = self._csv.with_name(f".episodes.csv.tmp-{os.getpid()}")
         with tmp.open("w", newline="", encoding="utf-8") as handle:
             writer = csv.writer(handle)
-            writer.writerow(self.columns)
+            writer.writerow(self.columns or RECORD_KEYS)
             for record in records:
                 writer.writerow([_cell(record[key]) for key in self.columns])
         os.replace(tmp, self._csv)

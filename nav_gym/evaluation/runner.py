@@ -174,7 +174,10 @@ class _Runner:
                 if self.spec.kind == "saved":
                     policy = self.saved_policy()
                 elif self.spec.kind == "builtin":
-                    policy = policies.load_policy_factory(self.spec.target)(env)
+                    try:
+                        policy = policies.load_policy_factory(self.spec.target)(env)
+                    except ImportError as error:  # an optional extra it needs is missing (the oracle's OMPL)
+                        raise SetupError(f"policy {self.spec.target!r} cannot be built: {error}") from None
                 else:
                     policy = self.spec.target(env)
             except BaseException:

@@ -48,6 +48,7 @@ import dataclasses
 import itertools
 from collections.abc import Sequence
 
+import numba
 import numpy as np
 import pybullet as p
 
@@ -210,6 +211,8 @@ class CollisionChecker:
         standing = floor_allowed_links(client, self.body, robot)
         self._floor_slots = np.array([slot[link] for link in solid if link not in standing], dtype=int)
         self._obstacles: int | None = None
+        self._obstacle_boxes = np.zeros((0, 2, 3))
+        self._near = np.zeros((0, 2), dtype=np.int64)
         self._closed = False
         if self._owned:
             _set_pose(client, self.body, robot, robot.home)
@@ -222,8 +225,11 @@ class CollisionChecker:
         if self._obstacles is not None:
             self.client.removeBody(self._obstacles)
             self._obstacles = None
+        self._obstacle_boxes = np.zeros((0, 2, 3))
         if obstacles:
             self._obstacles = create_obstacles_body(list(obstacles), self.client)
+            self._obstacle_boxes = np.array([self.client.getAABB(self._obstacles, k) for k in range(len(obstacles))])
+        self._near = np.zeros((len(self._links) * len(self._obstacle_boxes), 2), dtype=np.int64)
 
     def set_configuration(self, q: Sequence[float]) -> None:
         """Puts the arm at q (the held joints at their positions)."""
@@ -235,13 +241,19 @@ class CollisionChecker:
         c, body = self.client, self.body
         return np.array(self._base_box + [c.getAABB(body, link) for link in self._moving])
 
-    def _obstacle_distance(self, cap: float) -> float:
+    def _obstacle_distance(self, cap: float, boxes: np.ndarray) -> float:
         if self._obstacles is None:
             return cap
-        return min((point[8] for point in self.client.getClosestPoints(self.body, self._obstacles, cap)), default=cap)
+        c, body, obstacles, links = self.client, self.body, self._obstacles, self._links
+        best = cap
+        for k in range(_near_boxes(boxes, self._obstacle_boxes, float(cap), self._near)):
+            link, shape = self._near[k]
+            for point in c.getClosestPoints(body, obstacles, best, linkIndexA=links[link], linkIndexB=int(shape)):
+                best = min(best, point[8])
+        return best
 
     def _floor_distance(self, cap: float, boxes: np.ndarray) -> float:
-        if self.floor is None:
+        if self.floor is None or boxes[self._floor_slots, 0, 2].min() >= cap:
             return cap
         c, body, floor = self.client, self.body, self.floor
         best = cap
@@ -276,7 +288,7 @@ class CollisionChecker:
         """Returns the obstacle, floor and self clearances (m, each capped at ``cap``) of configuration q."""
         self.set_configuration(q)
         boxes = self._boxes()
-        return Clearances(float(self._obstacle_distance(cap)), float(self._floor_distance(cap, boxes)),
+        return Clearances(float(self._obstacle_distance(cap, boxes)), float(self._floor_distance(cap, boxes)),
                           float(self._self_distance(cap, boxes, q)))
 
     def is_clear(self, q: Sequence[float], obstacle: float, floor: float, self_: float) -> bool:
@@ -284,7 +296,7 @@ class CollisionChecker:
         ``self_`` m between links outside the ACM (stopping at the first failure)."""
         self.set_configuration(q)
         boxes = self._boxes()
-        return (self._floor_distance(floor, boxes) >= floor and self._obstacle_distance(obstacle) >= obstacle
+        return (self._floor_distance(floor, boxes) >= floor and self._obstacle_distance(obstacle, boxes) >= obstacle
                 and self._self_distance(self_, boxes, q) >= self_)
 
     def close(self) -> None:
@@ -292,3 +304,23 @@ class CollisionChecker:
         if self._owned and not self._closed:
             self.client.disconnect()
         self._closed = True
+
+
+@numba.njit(cache=True)
+def _near_boxes(a, b, cap, out):
+    """Writes into ``out`` the (i, j) with box a[i] nearer than ``cap`` to box b[j] (touching, for cap 0) and
+    returns their number."""
+    m = 0
+    for i in range(a.shape[0]):
+        for j in range(b.shape[0]):
+            squared = 0.0
+            apart = False
+            for d in range(3):
+                gap = max(a[i, 0, d] - b[j, 1, d], b[j, 0, d] - a[i, 1, d], 0.0)
+                squared += gap * gap
+                apart = apart or gap > 0.0
+            if (cap > 0.0 and squared < cap * cap) or (cap <= 0.0 and not apart):
+                out[m, 0] = i
+                out[m, 1] = j
+                m += 1
+    return m

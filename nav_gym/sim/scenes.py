@@ -8,7 +8,9 @@ least-squares IK finds a configuration within the joint limits that puts the end
 the goal with the arm clear of every obstacle (``q_goal`` in the scene is that witness; it is
 not given to policies). Where the floor and the arm itself are solid (v2: ``floor_collision``,
 ``self_collision``), q(0) and the goal witness also keep ``CONTACT_CLEARANCE`` from the floor and
-between links outside the allowed-collision matrix (:class:`nav_gym.sim.collision.CollisionChecker`).
+between links outside the allowed-collision matrix (:class:`nav_gym.sim.collision.CollisionChecker`),
+and the witness is one the oracle planner may aim at: ``CONTACT_CLEARANCE`` from the obstacles
+too, and every joint ``GOAL_JOINT_MARGIN`` inside its limits (``SceneContext.reach``).
 
 Scenarios are registered by name in ``SCENARIOS``, the one mapping that ``EnvConfig`` validates
 ``scenario`` against and :func:`sample_scene` draws from (``tests/test_scenes.py`` iterates over it).
@@ -54,7 +56,8 @@ __all__ = ["Scene", "SceneContext", "SCENARIOS", "scenario", "sample_scene", "TO
 TORUS_MAJOR_RADIUS = 0.5
 TORUS_MINOR_RADIUS = 0.3
 START_CLEARANCE = 0.1
-CONTACT_CLEARANCE = 0.01  # m: v2's q(0) and goal witness from the floor and between non-ACM links
+CONTACT_CLEARANCE = 0.01  # m: v2's q(0) and goal witness from the floor and between non-ACM links (witness: obstacles too)
+GOAL_JOINT_MARGIN = 0.02  # rad: v2's goal witness inside the joint limits (nav_gym.control_modes.JOINT_LIMIT_MARGIN)
 GOAL_MARGIN = 0.03
 MIN_GOAL_DISTANCE = 0.5
 START_NOISE = 0.3  # rad, uniform noise on the robot's home pose
@@ -116,13 +119,27 @@ class SceneContext:
 
     def reach(self, goal: np.ndarray, seeds: list[np.ndarray]) -> np.ndarray | None:
         """Returns an IK configuration that reaches ``goal`` within 2 mm with the arm clear of the
-        obstacles now in the simulator (true geometry), and of the floor and itself where they are solid, or None."""
+        obstacles now in the simulator (true geometry), or None.
+
+        Where the floor and the arm are solid (v2) the witness must also be one the arm can hold and
+        the oracle may aim at: every joint ``GOAL_JOINT_MARGIN`` inside its limits (the band the
+        actuation keeps q_d in) and ``CONTACT_CLEARANCE`` from the obstacles, the floor and itself;
+        v0 and v1 ask for more than 5 mm from the obstacles only."""
+        solid = self.checker is not None
         for seed in seeds:
             q, residual = self.kinematics.inverse_kinematics(goal, seed, iterations=150)
             if residual < 2e-3:
+                if solid and ((q < self.kinematics.joint_lower + GOAL_JOINT_MARGIN).any()
+                              or (q > self.kinematics.joint_upper - GOAL_JOINT_MARGIN).any()):
+                    continue
                 self.sim.reset_joints(q)
-                if ((not self.sim.obstacle_ids or self.sim.min_clearance(0.05) > 0.005)
-                        and self.clear_of_floor_and_self(q)):
+                if not self.sim.obstacle_ids:
+                    clear = True
+                elif solid:
+                    clear = self.sim.min_clearance(0.05) >= CONTACT_CLEARANCE
+                else:
+                    clear = self.sim.min_clearance(0.05) > 0.005
+                if clear and self.clear_of_floor_and_self(q):
                     return q
         return None
 

@@ -1,0 +1,148 @@
+"""Certifies a held-out suite: which episodes the privileged oracle planner solves (``nav_gym.evaluation.certificates``).
+
+Usage: python scripts/certify.py [--robot kuka_iiwa] [--scenarios empty sparse cluttered shelf]
+       [--episodes 100] [--seed 100000] [--oracle KEY=VALUE ...] [--env KEY=VALUE ...] [--overwrite]
+
+For each scenario, episode i resets ``NavGym/RedundantArmNav-v2`` (the current id) with seed
+``seed + i``, exactly as ``nav-gym evaluate`` does, and the oracle (``baselines.oracle``) plans from
+the observed start with its settings (``--oracle``: fields of ``OracleSettings``). The result is
+``results/certified/<env name>/<robot>/<scenario>.json``: the env id, robot, scenario and settings,
+the planner and its settings, the git commit, the command, and per episode ``solvable``, ``status``,
+``plan_time``, ``checks`` and the plan's shape; ``solved`` / ``n`` with its 95 % Wilson interval.
+
+The file is rewritten (atomically) after every episode, so an interrupted run keeps what it
+finished and the same command resumes it; a file made with other settings is refused unless
+``--overwrite``. ``nav-gym evaluate`` reads the file of its suite and reports ``solvable``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.metadata
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import tyro
+
+import nav_gym
+from baselines.oracle import OraclePolicy, OracleSettings
+from nav_gym.evaluation.certificates import certificate_path
+from nav_gym.cli.settings import EnvSettings, env_settings, parse_setting
+from nav_gym.reporting.result_files import write_json
+from nav_gym.reporting.statistics import wilson_interval
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@dataclasses.dataclass(frozen=True)
+class Args:
+    """Certify which held-out episodes the oracle planner solves."""
+
+    robot: str = "kuka_iiwa"
+    """Robot of the suite."""
+    scenarios: tuple[str, ...] = ("empty", "sparse", "cluttered", "shelf")
+    """Scenarios to certify, one file each."""
+    episodes: int = 100
+    """Episodes per scenario."""
+    seed: int = 100_000
+    """Seed of episode 0 (the held-out suite's)."""
+    oracle: tuple[str, ...] = ()
+    """An oracle setting KEY=VALUE (a field of baselines.oracle.OracleSettings), repeatable."""
+    env: EnvSettings = ()
+    """An environment setting KEY=VALUE, repeatable (the certificate applies only to evaluations with them)."""
+    root: Path = ROOT
+    """Checkout whose results/certified/ receives the files."""
+    overwrite: bool = False
+    """Replace a file made with other settings."""
+
+
+def _git(*args: str) -> str:
+    try:
+        return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def _summary(entries: list[dict]) -> dict:
+    solved = sum(e["solvable"] for e in entries)
+    low, high = wilson_interval(solved, len(entries)) if entries else (float("nan"), float("nan"))
+    times = [e["plan_time"] for e in entries if e["solvable"]]
+    return {"n": len(entries), "solved": solved, "solvable_share": solved / len(entries) if entries else None,
+            "solvable_share_wilson_95": [low, high],
+            "plan_time_median_s": float(np.median(times)) if times else None,
+            "plan_time_max_s": float(np.max(times)) if times else None}
+
+
+def certify(scenario: str, args: Args, settings: OracleSettings, env_kwargs: dict, command: str) -> dict:
+    """Certifies one scenario and returns its certificate (also written to its file as it goes)."""
+    path = certificate_path(args.root, nav_gym.ENV_ID, args.robot, scenario)
+    header = {
+        "env_id": nav_gym.ENV_ID, "robot": args.robot, "scenario": scenario, "env_kwargs": env_kwargs,
+        "seeds": [args.seed, args.seed + args.episodes - 1],
+        "planner": f"baselines.oracle: OMPL {importlib.metadata.version('ompl')} RRT-Connect in joint space",
+        "planner_settings": settings.as_dict(),
+        "solvable_means": "a path from the observed start to a goal configuration was found and re-checked "
+                          "densely under the planner's rules",
+    }
+    entries: list[dict] = []
+    if path.is_file():
+        earlier = json.loads(path.read_text(encoding="utf-8"))
+        if {k: earlier.get(k) for k in header} == json.loads(json.dumps(header)):
+            entries = earlier["episodes"]
+        elif not args.overwrite:
+            raise SystemExit(f"{path} holds a certificate made with other settings; pass --overwrite to replace it")
+    done = {e["seed"] for e in entries}
+    env = gym.make(nav_gym.ENV_ID, robot=args.robot, scenario=scenario, **env_kwargs)
+    policy = OraclePolicy.from_env(env, **dataclasses.asdict(settings))
+    try:
+        for seed in range(args.seed, args.seed + args.episodes):
+            if seed in done:
+                continue
+            obs, _ = env.reset(seed=seed)
+            policy.predict(obs)
+            plan = policy.plan
+            steps = np.diff(plan.path, axis=0)
+            entries.append({"seed": seed, "solvable": plan.solved, "status": plan.status,
+                            "ended_by": plan.ended_by, "plan_time": round(plan.plan_time, 4), "checks": plan.checks,
+                            "attempts": plan.attempts, "goal_configurations": int(len(plan.goals)),
+                            "waypoints": int(len(plan.path)),
+                            "path_length_rad": float(np.linalg.norm(steps, axis=1).sum()) if len(steps) else None})
+            entries.sort(key=lambda e: e["seed"])
+            certificate = {**header, "git_commit": _git("rev-parse", "HEAD"),
+                           "working_tree_dirty": bool(_git("status", "--porcelain", "--untracked-files=no")),
+                           "command": command, "complete": len(entries) == args.episodes,
+                           **_summary(entries), "episodes": entries}
+            write_json(certificate, path)
+            print(f"{scenario} seed {seed}: {plan.status} in {plan.plan_time:.2f} s ({plan.checks} checks)", flush=True)
+    finally:
+        policy.close()
+        env.close()
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
+def main(args: Args) -> None:
+    oracle = {}
+    for text in args.oracle:
+        key, sep, value = text.partition("=")
+        if not sep:
+            raise SystemExit(f"--oracle expects KEY=VALUE, got {text!r}")
+        oracle[key] = parse_setting(key, value)
+    settings = OracleSettings(**oracle)
+    env_kwargs = env_settings(args.env)
+    command = "python scripts/certify.py " + " ".join(sys.argv[1:])
+    for scenario in args.scenarios:
+        started = time.perf_counter()
+        certificate = certify(scenario, args, settings, env_kwargs, command.strip())
+        low, high = certificate["solvable_share_wilson_95"]
+        print(f"{nav_gym.ENV_ID} {args.robot} {scenario}: {certificate['solved']}/{certificate['n']} solvable "
+              f"[{low:.2f}, {high:.2f}], plan time median {certificate['plan_time_median_s']} s, "
+              f"max {certificate['plan_time_max_s']} s ({time.perf_counter() - started:.0f} s)", flush=True)
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
