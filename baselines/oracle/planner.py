@@ -156,7 +156,8 @@ class OraclePlanner:
         goal_separation rad apart, the clearest first (the smallest of their obstacle, floor and self
         clearances, up to 0.1 m: a goal deep in a narrow space is the hardest to connect).
 
-        IK runs ``ik_restarts`` times: from q(0), from q(0) turned about the base towards x*
+        IK runs up to ``ik_restarts`` times, until ``ik_candidates`` valid solutions are found: from q(0),
+        from q(0) turned about the base towards x*
         (``facing``), then alternately from ``facing`` plus uniform noise of +-1 rad and from uniform
         draws in the joint band."""
         s = self.settings
@@ -175,6 +176,8 @@ class OraclePlanner:
             if residual <= s.ik_tolerance and self.valid(q):
                 self.checks += 1
                 solutions.append((-self.checker.clearances(q, 0.1).minimum(), k, q))
+                if len(solutions) == s.ik_candidates:
+                    break
         found: list[np.ndarray] = []
         for _, _, q in sorted(solutions, key=lambda item: item[:2]):
             if all(np.linalg.norm(q - other) >= s.goal_separation for other in found):

@@ -36,10 +36,11 @@ class OracleSettings:
     ``motion_resolution / 5`` rad; a path that fails the re-check is planned again with 2 mm more
     clearance, at most twice.
 
-    Goal region: up to ``goal_configurations`` valid inverse-kinematics solutions for x*
-    (``nav_gym.kinematics.KinematicModel.inverse_kinematics`` from ``ik_restarts`` seeds: the
-    start, then uniform draws in the joint band), each at least ``goal_separation`` rad from the
-    others and within ``ik_tolerance`` m of x*.
+    Goal region: up to ``goal_configurations`` valid inverse-kinematics solutions for x*, the
+    clearest first, each at least ``goal_separation`` rad from the others and within
+    ``ik_tolerance`` m of x*, chosen among the first ``ik_candidates`` valid ones that
+    ``nav_gym.kinematics.model.KinematicModel.inverse_kinematics`` finds from at most ``ik_restarts``
+    seeds (the start, the start turned towards x*, then draws near it and in the joint band).
 
     Following: the path is timed so that each joint moves at most ``speed_fraction`` of its
     velocity limit, and the action is that timed reference's velocity plus ``feedback_gain`` (1/s)
@@ -65,6 +66,7 @@ class OracleSettings:
     extension_range: float = 0.0
     goal_configurations: int = 10
     ik_restarts: int = 150
+    ik_candidates: int = 30
     goal_separation: float = 0.2
     ik_tolerance: float = 1e-3
     speed_fraction: float = 0.5
@@ -84,6 +86,10 @@ class OracleSettings:
         _number("extension_range", self.extension_range, 0.0, 100.0)
         _integer("goal_configurations", self.goal_configurations, 1, 1000)
         _integer("ik_restarts", self.ik_restarts, 1, 100_000)
+        _integer("ik_candidates", self.ik_candidates, 1, 100_000)
+        if self.ik_candidates < self.goal_configurations:
+            raise ValueError(f"ik_candidates must be >= goal_configurations ({self.goal_configurations}), "
+                             f"got {self.ik_candidates}")
         if self.ik_restarts < self.goal_configurations:
             raise ValueError(f"ik_restarts must be >= goal_configurations ({self.goal_configurations}), "
                              f"got {self.ik_restarts}")
