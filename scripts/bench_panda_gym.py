@@ -1,6 +1,6 @@
 """Benchmark: step throughput of NavGym beside panda-gym 3.0.7's PandaReach-v3, interleaved in one run.
 
-Usage: python scripts/bench_panda_gym.py [--env-id NavGym/RedundantArmNav-v1] [--rounds 20]
+Usage: python scripts/bench_panda_gym.py [--env-id NavGym/RedundantArmNav-v2] [--rounds 20]
        [--steps 250] [--venv DIR] [--env KEY=VALUE] ... (``--help`` lists them)
 
 Both environments run at their default settings and a 25 Hz control rate (PandaReach-v3: 20
@@ -48,7 +48,7 @@ def ensure_venv(venv: Path) -> Path:
 class Args:
     """Step throughput of NavGym beside panda-gym 3.0.7's PandaReach-v3, interleaved in one run."""
 
-    env_id: str = "NavGym/RedundantArmNav-v1"
+    env_id: str = nav_gym.ENV_ID
     """NavGym's env id."""
     rounds: int = 20
     """Rounds of turns."""

@@ -22,7 +22,7 @@ import tyro
 
 @dataclasses.dataclass
 class Args:
-    """Time the default residual SAC learner on NavGym/RedundantArmNav-v1."""
+    """Time the default residual SAC learner on the current env id (nav_gym.ENV_ID)."""
 
     processes: tuple[int, ...] = (1, 2)
     """Numbers of runs to time side by side, one process each."""

@@ -12,6 +12,7 @@ from nav_gym.envs.config import EnvConfig
 from nav_gym.envs.env import RedundantArmNavEnv
 from nav_gym.evaluation import evaluate
 from nav_gym.robots import ROBOTS
+from nav_gym.sim.obstacles import box, sphere
 from nav_gym.control.modes import JOINT_LIMIT_MARGIN
 from nav_gym.sim.scenes import CONTACT_CLEARANCE, GOAL_JOINT_MARGIN, SceneContext, sample_scene
 from nav_gym.versions import ENV_ID_V1, V1_SETTINGS
@@ -109,12 +110,15 @@ def test_v1_is_registered_with_the_settings_that_restore_it():
 
 @pytest.mark.parametrize("robot", ROBOT_NAMES)
 def test_the_contact_query_agrees_with_every_pair_queried(robot):
-    # The bounding boxes and the tabulated bounds only skip pairs that cannot be nearer than asked.
+    # The bounding boxes and the tabulated bounds only skip pairs that cannot be nearer than asked: the pruned
+    # queries give what one query of every pair gives, for the arm itself, the floor and obstacles.
     checker = CollisionChecker(ROBOTS[robot])
     try:
         info = [checker.client.getJointInfo(checker.body, j) for j in ROBOTS[robot].arm_joints]
         lower, upper = np.array([i[8] for i in info]), np.array([i[9] for i in info])
         rng = np.random.default_rng(0)
+        checker.set_obstacles([sphere(rng.uniform(-0.6, 0.6, 3) + (0, 0, 0.5), 0.08) for _ in range(4)]
+                              + [box(rng.uniform(-0.6, 0.6, 3) + (0, 0, 0.5), (0.1, 0.05, 0.2), yaw=0.4)])
         contacts = 0
         for _ in range(300):
             q = rng.uniform(lower, upper)
@@ -125,6 +129,8 @@ def test_the_contact_query_agrees_with_every_pair_queried(robot):
                                                                       linkIndexA=a, linkIndexB=b)]
                 floor = [point[8] for point in checker.client.getClosestPoints(checker.body, checker.floor, cap)
                          if point[3] != -1]
+                near = [point[8] for point in checker.client.getClosestPoints(checker.body, checker._obstacles, cap)]
+                assert got.obstacle == pytest.approx(min(near + [cap])), (q, cap)
                 assert got.self == pytest.approx(min(every + [cap])), (q, cap)
                 assert got.floor == pytest.approx(min(floor + [cap])), (q, cap)
             mask = checker.contact_mask(q)

@@ -40,7 +40,7 @@ __all__ = ["TrainSettings", "RUN_FIELDS", "canonical_env", "upgrade_argv", "upgr
 
 @dataclasses.dataclass
 class TrainSettings:
-    """A residual (a = clip(a_ref + scale * a_res, -1, 1)) or pure RL run on NavGym/RedundantArmNav-v1."""
+    """A residual (a = clip(a_ref + scale * a_res, -1, 1)) or pure RL run on the current env id (nav_gym.ENV_ID)."""
 
     algo: str = "sac"
     """Algorithm: a name of agents.rl.hyperparameters.HYPERPARAMETERS (sac, td3, ppo; defaults from rl-baselines3-zoo)."""

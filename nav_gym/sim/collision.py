@@ -54,7 +54,7 @@ import pybullet as p
 
 from nav_gym.sim.bullet_client import BulletClient
 from nav_gym.sim.obstacles import Obstacle, create_obstacles_body
-from nav_gym.sim.pair_bounds import PairBounds, candidate_pairs
+from nav_gym.sim.pair_bounds import PairBounds, boxes_near, candidate_pairs
 from nav_gym.robots import RobotDescription
 
 __all__ = ["OBSTACLE", "FLOOR", "SELF", "KIND_NAMES", "ALLOWED_COLLISIONS", "FLOOR_ALLOWED", "Clearances",
@@ -313,13 +313,7 @@ def _near_boxes(a, b, cap, out):
     m = 0
     for i in range(a.shape[0]):
         for j in range(b.shape[0]):
-            squared = 0.0
-            apart = False
-            for d in range(3):
-                gap = max(a[i, 0, d] - b[j, 1, d], b[j, 0, d] - a[i, 1, d], 0.0)
-                squared += gap * gap
-                apart = apart or gap > 0.0
-            if (cap > 0.0 and squared < cap * cap) or (cap <= 0.0 and not apart):
+            if boxes_near(a[i], b[j], cap):
                 out[m, 0] = i
                 out[m, 1] = j
                 m += 1

@@ -32,7 +32,7 @@ import pybullet as p
 from nav_gym.sim.bullet_client import BulletClient
 from nav_gym.robots import RobotDescription
 
-__all__ = ["PairBounds", "STEP", "SLACK", "candidate_pairs"]
+__all__ = ["PairBounds", "STEP", "SLACK", "boxes_near", "candidate_pairs"]
 
 STEP = 0.05
 """Grid spacing of the tables (rad)."""
@@ -201,20 +201,25 @@ def _bound(k, q, joint, low, count, offset, error, flat, step):
 
 
 @numba.njit(cache=True)
+def boxes_near(a, b, cap):
+    """Returns True if the boxes a and b ((2, 3): low and high corners) are nearer than ``cap`` (touch, for cap 0)."""
+    squared = 0.0
+    apart = False
+    for d in range(3):
+        gap = max(a[0, d] - b[1, d], b[0, d] - a[1, d], 0.0)
+        squared += gap * gap
+        apart = apart or gap > 0.0
+    return squared < cap * cap if cap > 0.0 else not apart
+
+
+@numba.njit(cache=True)
 def candidate_pairs(boxes, pair_slots, q, cap, covered, joint, low, count, offset, error, flat, step, out):
     """Writes into ``out`` the pairs whose distance may be below ``cap`` (contact if cap is 0) and returns their
     number: those whose bounding boxes (``boxes[pair_slots]``) are nearer than cap (overlap, for cap 0), less
     those whose table bound is at least cap."""
     m = 0
     for k in range(pair_slots.shape[0]):
-        a, b = pair_slots[k, 0], pair_slots[k, 1]
-        squared = 0.0
-        apart = False
-        for d in range(3):
-            gap = max(boxes[a, 0, d] - boxes[b, 1, d], boxes[b, 0, d] - boxes[a, 1, d], 0.0)
-            squared += gap * gap
-            apart = apart or gap > 0.0
-        if (cap > 0.0 and squared >= cap * cap) or (cap <= 0.0 and apart):
+        if not boxes_near(boxes[pair_slots[k, 0]], boxes[pair_slots[k, 1]], cap):
             continue
         if covered[k] and _bound(k, q, joint, low, count, offset, error, flat, step) >= cap:
             continue
