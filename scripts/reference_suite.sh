@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
-# The figures of the reference controller (with its named deviations), the controller exactly
-# as printed, and the two ablations: 100 seeded episodes per scenario (seeds 100000-100099), both
-# robots, on the current env id (nav_gym.ENV_ID, e.g. v1). Writes
+# The reference suite: the reference controller (with its named deviations), the controller exactly
+# as printed, the two ablations and the privileged oracle planner (the ceiling; needs OMPL,
+# pip install ".[oracle]"): 100 seeded episodes per scenario (seeds 100000-100099), both robots,
+# on the current env id (nav_gym.ENV_ID, e.g. v2). Where results/certified/ holds the suite's
+# certificates, every run reports which episodes are solvable and its success among them. Writes
 # results/reference_suite/<version>/<robot>/<policy>/
 # and, beside each run's files, run.json (env id, git commit, command). Runs already complete
 # (a run.json present) are skipped, so an interrupted suite resumes where it stopped.

@@ -296,15 +296,29 @@ FORBIDDEN = [
 ]
 
 
+PRIVILEGED_ALLOWED = ("nav_gym.sim", ".scene")
+"""What the privileged oracle (baselines/oracle/, the one package that may read the true scene) uses: the
+scene's obstacles and goal, and nav_gym.sim.collision's checker. PyBullet's ground-truth calls it still may not."""
+
+
 def test_baselines_source_reads_no_ground_truth() -> None:
     sources = sorted(BASELINES_DIR.rglob("*.py"))
     assert {s.relative_to(BASELINES_DIR).as_posix() for s in sources} >= {
-        "reference/policy.py", "ablations.py", "navigation/function.py", "null_space.py"}
+        "reference/policy.py", "ablations.py", "navigation/function.py", "null_space.py", "oracle/policy.py"}
     for source in sources:
         code = "\n".join(line for line in source.read_text().splitlines())
+        privileged = source.relative_to(BASELINES_DIR).parts[0] == "oracle"
+        scanned = re.sub(r"nav_gym\.sim\.(collision|obstacles)\b", "", code) if privileged else code
         for word in FORBIDDEN:
+            if privileged and word in PRIVILEGED_ALLOWED:
+                continue
             pattern = re.escape(word) + (r"\b" if word[-1].isalnum() else "")
-            assert not re.search(pattern, code), f"{source.name} mentions {word!r}"
+            assert not re.search(pattern, scanned), f"{source.name} mentions {word!r}"
+        if privileged:  # the true scene only through the checker and the obstacle records
+            assert set(re.findall(r"from (nav_gym\.sim[\w.]*) import", code)) <= {"nav_gym.sim.collision",
+                                                                                 "nav_gym.sim.obstacles"}
+        else:
+            assert "baselines.oracle" not in code, f"{source.name} uses the privileged oracle"
 
 
 def test_policy_depends_only_on_the_observation(env, sensed) -> None:

@@ -47,7 +47,7 @@ class OraclePolicy:
         self.settings = settings
         self.checker = CollisionChecker(u.robot, floor=u.config.floor_collision, self_collision=u.config.self_collision)
         self.planner = OraclePlanner(u.kinematic_model, self.checker, settings)
-        self._q = u.observation_layout["q"]
+        self._q_slice = u.observation_layout["q"]
         self._control_dt = u.config.control_dt
         self._velocity_limits = np.asarray(u.velocity_limits, dtype=np.float64)
         self._scene = None
@@ -72,7 +72,7 @@ class OraclePolicy:
     def predict(self, observation: Mapping[str, np.ndarray], state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
         """Returns (action, state) for one observation: the path follower's action, or zeros without a plan."""
-        q = np.asarray(observation["observation"], dtype=np.float64)[self._q]
+        q = np.asarray(observation["observation"], dtype=np.float64)[self._q_slice]
         if self._env.scene is not self._scene:
             self._start_episode(q)
         t = self._steps * self._control_dt
