@@ -12,7 +12,8 @@ the planner and its settings, the git commit, the command, and per episode ``sol
 
 The file is rewritten (atomically) after every episode, so an interrupted run keeps what it
 finished and the same command resumes it; a file made with other settings is refused unless
-``--overwrite``. ``nav-gym evaluate`` reads the file of its suite and reports ``solvable``.
+``--overwrite``, except one made with smaller budgets only (``check_budget``, ``planning_time``):
+its solved episodes are kept (a larger budget finds the same plans) and the others planned again. ``nav-gym evaluate`` reads the file of its suite and reports ``solvable``.
 """
 
 from __future__ import annotations
@@ -78,6 +79,22 @@ def _summary(entries: list[dict]) -> dict:
             "plan_time_max_s": float(np.max(times)) if times else None}
 
 
+BUDGETS = ("check_budget", "planning_time")
+
+
+def _larger_budget(earlier: dict, header: dict) -> bool:
+    """Returns True if ``earlier`` was made with the settings of ``header`` but smaller budgets: its solved
+    episodes are then exactly what the larger budget finds (the same seeds, the same restarts every
+    ``restart_checks``; a larger budget only continues a search where the smaller one stopped)."""
+    if {k: v for k, v in earlier.items() if k in header and k != "planner_settings"} != \
+            {k: v for k, v in header.items() if k != "planner_settings"}:
+        return False
+    old, new = earlier.get("planner_settings", {}), header["planner_settings"]
+    if {k: v for k, v in old.items() if k not in BUDGETS} != {k: v for k, v in new.items() if k not in BUDGETS}:
+        return False
+    return all(new[k] >= old.get(k, float("inf")) for k in BUDGETS)
+
+
 def certify(scenario: str, args: Args, settings: OracleSettings, env_kwargs: dict, command: str) -> dict:
     """Certifies one scenario and returns its certificate (also written to its file as it goes)."""
     path = certificate_path(args.root, nav_gym.ENV_ID, args.robot, scenario)
@@ -92,8 +109,11 @@ def certify(scenario: str, args: Args, settings: OracleSettings, env_kwargs: dic
     entries: list[dict] = []
     if path.is_file():
         earlier = json.loads(path.read_text(encoding="utf-8"))
-        if {k: earlier.get(k) for k in header} == json.loads(json.dumps(header)):
+        same = json.loads(json.dumps(header))
+        if {k: earlier.get(k) for k in header} == same:
             entries = earlier["episodes"]
+        elif _larger_budget(earlier, same):  # a solved plan is the same plan under a larger budget: redo the rest
+            entries = [e for e in earlier["episodes"] if e["solvable"]]
         elif not args.overwrite:
             raise SystemExit(f"{path} holds a certificate made with other settings; pass --overwrite to replace it")
     done = {e["seed"] for e in entries}

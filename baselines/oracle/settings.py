@@ -55,9 +55,9 @@ class OracleSettings:
     """
 
     planner: str = "rrt_connect"
-    check_budget: int = 400_000
+    check_budget: int = 2_000_000
     restart_checks: int = 50_000
-    planning_time: float = 300.0
+    planning_time: float = 1800.0
     obstacle_clearance: float = 0.01
     floor_clearance: float = 0.01
     self_clearance: float = 0.01
