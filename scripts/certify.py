@@ -8,7 +8,8 @@ For each scenario, episode i resets ``NavGym/RedundantArmNav-v2`` (the current i
 the observed start with its settings (``--oracle``: fields of ``OracleSettings``). The result is
 ``results/certified/<env name>/<robot>/<scenario>.json``: the env id, robot, scenario and settings,
 the planner and its settings, the git commit, the command, and per episode ``solvable``, ``status``,
-``plan_time``, ``checks`` and the plan's shape; ``solved`` / ``n`` with its 95 % Wilson interval.
+``plan_time``, ``checks``, the plan's shape and the commit it was planned at; ``solved`` / ``n`` with
+its 95 % Wilson interval.
 
 The file is rewritten (atomically) after every episode, so an interrupted run keeps what it
 finished and the same command resumes it; a file made with other settings is refused unless
@@ -113,10 +114,20 @@ def certify(scenario: str, args: Args, settings: OracleSettings, env_kwargs: dic
         if {k: earlier.get(k) for k in header} == same:
             entries = earlier["episodes"]
         elif _larger_budget(earlier, same):  # a solved plan is the same plan under a larger budget: redo the rest
-            entries = [e for e in earlier["episodes"] if e["solvable"]]
+            entries = [{**e, "git_commit": e.get("git_commit", earlier.get("git_commit"))}
+                       for e in earlier["episodes"] if e["solvable"]]
         elif not args.overwrite:
             raise SystemExit(f"{path} holds a certificate made with other settings; pass --overwrite to replace it")
     done = {e["seed"] for e in entries}
+    commit = _git("rev-parse", "HEAD")
+
+    def save() -> None:
+        entries.sort(key=lambda e: e["seed"])
+        write_json({**header, "git_commit": commit,
+                    "working_tree_dirty": bool(_git("status", "--porcelain", "--untracked-files=no")),
+                    "command": command, "complete": len(entries) == args.episodes, **_summary(entries),
+                    "episodes": entries}, path)
+
     env = gym.make(nav_gym.ENV_ID, robot=args.robot, scenario=scenario, **env_kwargs)
     policy = OraclePolicy.from_env(env, **dataclasses.asdict(settings))
     try:
@@ -127,18 +138,14 @@ def certify(scenario: str, args: Args, settings: OracleSettings, env_kwargs: dic
             policy.predict(obs)
             plan = policy.plan
             steps = np.diff(plan.path, axis=0)
-            entries.append({"seed": seed, "solvable": plan.solved, "status": plan.status,
+            entries.append({"seed": seed, "git_commit": commit, "solvable": plan.solved, "status": plan.status,
                             "ended_by": plan.ended_by, "plan_time": round(plan.plan_time, 4), "checks": plan.checks,
                             "attempts": plan.attempts, "goal_configurations": int(len(plan.goals)),
                             "waypoints": int(len(plan.path)),
                             "path_length_rad": float(np.linalg.norm(steps, axis=1).sum()) if len(steps) else None})
-            entries.sort(key=lambda e: e["seed"])
-            certificate = {**header, "git_commit": _git("rev-parse", "HEAD"),
-                           "working_tree_dirty": bool(_git("status", "--porcelain", "--untracked-files=no")),
-                           "command": command, "complete": len(entries) == args.episodes,
-                           **_summary(entries), "episodes": entries}
-            write_json(certificate, path)
+            save()
             print(f"{scenario} seed {seed}: {plan.status} in {plan.plan_time:.2f} s ({plan.checks} checks)", flush=True)
+        save()
     finally:
         policy.close()
         env.close()
