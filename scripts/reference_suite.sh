@@ -11,7 +11,7 @@
 #   then: python scripts/suite_table.py results/reference_suite/<version>  (the README's table)
 #   The suite is nav_gym.evaluation.suites.REFERENCE_SUITE: its robots, its scenarios, its policies (the
 #   default; name some to run only those) and its episodes (the default). SCENARIOS="empty sparse"
-#   in the environment restricts the scenarios.
+#   or ROBOTS=panda in the environment restricts the scenarios or the robots.
 set -euo pipefail
 usage() { sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//'; }
 case "${1:-}" in
@@ -27,7 +27,7 @@ workers="${2:-1}"
 shift $(( $# > 2 ? 2 : $# ))
 policies=("$@")
 [ ${#policies[@]} -eq 0 ] && read -r -a policies <<< "$(suite 'print(*s.policies)')"
-read -r -a robots <<< "$(suite 'print(*s.robots)')"
+read -r -a robots <<< "${ROBOTS:-$(suite 'print(*s.robots)')}"
 suite_scenarios=$(suite 'assert all(not setting(n)[1] for n in s.settings), "settings with fields need --env"; print(*(setting(n)[0] for n in s.settings))')
 env_id=$("$python" -c "import nav_gym; print(nav_gym.ENV_ID)")
 version="${env_id##*-}"
