@@ -2,6 +2,7 @@
 
 Usage: python scripts/certify.py [--robot kuka_iiwa] [--scenarios empty sparse cluttered shelf]
        [--episodes 100] [--seed 100000] [--oracle KEY=VALUE ...] [--env KEY=VALUE ...] [--overwrite]
+       python scripts/certify.py --table   (the table of every certificate: results/certified/table.md)
 
 For each scenario, episode i resets ``NavGym/RedundantArmNav-v2`` (the current id) with seed
 ``seed + i``, exactly as ``nav-gym evaluate`` does, and the oracle (``baselines.oracle``) plans from
@@ -35,7 +36,7 @@ import nav_gym
 from baselines.oracle import OraclePolicy, OracleSettings
 from nav_gym.evaluation.certificates import certificate_path
 from nav_gym.cli.settings import EnvSettings, env_settings, parse_setting
-from nav_gym.reporting.result_files import write_json
+from nav_gym.reporting.result_files import write_json, write_text_atomic
 from nav_gym.reporting.statistics import wilson_interval
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -61,6 +62,9 @@ class Args:
     """Checkout whose results/certified/ receives the files."""
     overwrite: bool = False
     """Replace a file made with other settings."""
+    table: bool = False
+    """Plan nothing: print the markdown table of the certificates under results/certified/ (and write it to
+    results/certified/table.md)."""
 
 
 def _git(*args: str) -> str:
@@ -152,7 +156,31 @@ def certify(scenario: str, args: Args, settings: OracleSettings, env_kwargs: dic
     return json.loads(path.read_text(encoding="utf-8"))
 
 
+def table(root: Path) -> str:
+    """Returns the markdown table of every certificate under ``root``/results/certified/."""
+    lines = ["| env | robot | scenario | solvable | 95 % Wilson | plan time median / max s | checks median / max | "
+             "commit |\n", "|---|---|---|---|---|---|---|---|\n"]
+    order = {name: k for k, name in enumerate(("empty", "sparse", "cluttered", "shelf"))}
+    paths = sorted((root / "results" / "certified").glob("*/*/*.json"),
+                   key=lambda p: (p.parts[-3], p.parts[-2], order.get(p.stem, len(order)), p.stem))
+    for path in paths:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        low, high = data["solvable_share_wilson_95"]
+        checks = [e["checks"] for e in data["episodes"] if e["solvable"]]
+        commits = sorted({e.get("git_commit", data["git_commit"])[:7] for e in data["episodes"]})
+        lines.append(f"| {data['env_id'].split('/')[-1]} | {data['robot']} | {data['scenario']} | "
+                     f"{data['solved']}/{data['n']} | [{low:.2f}, {high:.2f}] | "
+                     f"{data['plan_time_median_s']:.2f} / {data['plan_time_max_s']:.1f} | "
+                     f"{int(np.median(checks))} / {max(checks)} | {', '.join(commits)} |\n")
+    return "".join(lines)
+
+
 def main(args: Args) -> None:
+    if args.table:
+        text = table(args.root)
+        write_text_atomic(args.root / "results" / "certified" / "table.md", text)
+        print(text)
+        return
     oracle = {}
     for text in args.oracle:
         key, sep, value = text.partition("=")
