@@ -11,6 +11,7 @@ from nav_gym.sim.collision import (ALLOWED_COLLISIONS, FLOOR, FLOOR_ALLOWED, SEL
 from nav_gym.envs.config import EnvConfig
 from nav_gym.envs.env import RedundantArmNavEnv
 from nav_gym.evaluation import evaluate
+from nav_gym.evaluation.episode import RECORD_KEYS
 from nav_gym.robots import ROBOTS
 from nav_gym.sim.obstacles import box, sphere
 from nav_gym.control.modes import JOINT_LIMIT_MARGIN
@@ -218,7 +219,7 @@ def test_the_evaluation_counts_each_kind_of_collision(tmp_path):
     assert all(r["collision_floor"] and not r["collision_self"] and r["outcome"] == "collision" for r in records)
     assert rows[0]["collision_floor_rate"] == 1.0 and rows[0]["collision_self_rate"] == 0.0
     header = (tmp_path / "v2" / "episodes.csv").read_text().splitlines()[0].split(",")
-    assert header[-3:] == ["collision_obstacle", "collision_floor", "collision_self"]
+    assert header[len(RECORD_KEYS):len(RECORD_KEYS) + 3] == ["collision_obstacle", "collision_floor", "collision_self"]
     records, rows = evaluate(_dive, "empty", "kuka_iiwa", episodes=1, env_kwargs=dict(V1_SETTINGS),
                              video=False, plots=False, progress=False)
     assert "collision_floor" not in records[0] and "collision_floor_rate" not in rows[0]
