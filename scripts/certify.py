@@ -128,7 +128,8 @@ def certify(scenario: str, args: Args, settings: OracleSettings, env_kwargs: dic
     def save() -> None:
         entries.sort(key=lambda e: e["seed"])
         write_json({**header, "git_commit": commit,
-                    "working_tree_dirty": bool(_git("status", "--porcelain", "--untracked-files=no")),
+                    "working_tree_dirty": bool(_git("status", "--porcelain", "--untracked-files=no", "--", ".",
+                                                                 ":!results")),
                     "command": command, "complete": len(entries) == args.episodes, **_summary(entries),
                     "episodes": entries}, path)
 

@@ -13,7 +13,7 @@
 #   default; name some to run only those) and its episodes (the default). SCENARIOS="empty sparse"
 #   or ROBOTS=panda in the environment restricts the scenarios or the robots.
 set -euo pipefail
-usage() { sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,/^set -euo/p' "$0" | sed '$d; s/^# \{0,1\}//'; }
 case "${1:-}" in
   -h|--help) usage; exit 0 ;;
 esac

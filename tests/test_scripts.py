@@ -31,9 +31,9 @@ def _digest(folder: Path) -> str:
 
 def test_every_script_is_covered():
     assert {p.name for p in SCRIPTS} == {
-        "bench_panda_gym.py", "bench_panda_gym_worker.py", "bench_reference.py", "bench_training.py", "go_no_go.py",
-        "make_golden.py", "random_policy_episodes.py", "reference_suite.sh", "reproduce_study_runs.py",
-        "suite_table.py", "tune_inner_loop.py"}, "a new script needs its --help and real-mode checks here"
+        "bench_collision.py", "bench_panda_gym.py", "bench_panda_gym_worker.py", "bench_reference.py",
+        "bench_training.py", "certify.py", "go_no_go.py", "make_golden.py", "random_policy_episodes.py",
+        "reference_suite.sh", "reproduce_study_runs.py", "suite_table.py", "tune_inner_loop.py"}, "a new script needs its --help and real-mode checks here"
 
 
 @pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.name)
@@ -79,6 +79,27 @@ def test_tune_inner_loop_runs():
                   "--margin-samples", "10", "--physics-frequency", "500", "--armature", "0.1")
     assert result.returncode == 0, result.stderr[-3000:]
     assert "hold" in result.stdout, result.stdout[-2000:]
+
+
+def test_bench_collision_runs():
+    result = _run(REPO / "scripts" / "bench_collision.py", "--robots", "kuka_iiwa", "--rounds", "1", "--steps", "5")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "env.step v1" in result.stdout and "solid_contacts" in result.stdout, result.stdout[-2000:]
+
+
+def test_certify_certifies_resumes_and_tabulates(tmp_path):
+    pytest.importorskip("ompl", reason='the oracle plans with OMPL: pip install ".[oracle]"')
+    args = ("--scenarios", "empty", "--episodes", "1", "--root", str(tmp_path))
+    result = _run(REPO / "scripts" / "certify.py", *args)
+    assert result.returncode == 0, result.stderr[-3000:]
+    path = tmp_path / "results" / "certified" / "RedundantArmNav-v2" / "kuka_iiwa" / "empty.json"
+    first = path.read_text()
+    assert '"solvable": true' in first and '"complete": true' in first
+    assert _run(REPO / "scripts" / "certify.py", *args).returncode == 0 and path.read_text() == first  # resumed
+    refused = _run(REPO / "scripts" / "certify.py", *args, "--oracle", "seed=3")
+    assert refused.returncode != 0 and "other settings" in refused.stderr
+    table = _run(REPO / "scripts" / "certify.py", "--table", "--root", str(tmp_path))
+    assert table.returncode == 0 and "| kuka_iiwa | empty | 1/1 |" in table.stdout, table.stdout
 
 
 def test_bench_panda_gym_worker_steps_nav_gym():

@@ -3,24 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
-import math
+
+from nav_gym.validation import fraction, integer, non_negative, number
 
 __all__ = ["OracleSettings", "PLANNERS"]
 
 PLANNERS = ("rrt_connect",)
 """The OMPL planners the oracle can run (``ompl.geometric.RRTConnect``)."""
-
-
-def _number(name: str, value: object, low: float, high: float, low_open: bool = False) -> None:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-    if not ok or not (low < value if low_open else low <= value) or not value <= high:
-        bracket = "(" if low_open else "["
-        raise ValueError(f"{name} must be a number in {bracket}{low:g}, {high:g}], got {value!r}")
-
-
-def _integer(name: str, value: object, low: int, high: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
-        raise ValueError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,28 +65,22 @@ class OracleSettings:
     def __post_init__(self) -> None:
         if self.planner not in PLANNERS:
             raise ValueError(f"planner must be one of {list(PLANNERS)}, got {self.planner!r}")
-        _integer("check_budget", self.check_budget, 1, 10**9)
-        _integer("restart_checks", self.restart_checks, 0, 10**9)
-        _number("planning_time", self.planning_time, 0.0, 3600.0, low_open=True)
+        integer("check_budget", self.check_budget, at_least=1)
+        integer("restart_checks", self.restart_checks, at_least=0)
+        number("planning_time", self.planning_time, above=0, at_most=86_400)
         for name in ("obstacle_clearance", "floor_clearance", "self_clearance"):
-            _number(name, getattr(self, name), 0.0, 0.2)
-        _number("joint_margin", self.joint_margin, 0.0, 0.5)
-        _number("motion_resolution", self.motion_resolution, 0.0, 0.1, low_open=True)
-        _number("extension_range", self.extension_range, 0.0, 100.0)
-        _integer("goal_configurations", self.goal_configurations, 1, 1000)
-        _integer("ik_restarts", self.ik_restarts, 1, 100_000)
-        _integer("ik_candidates", self.ik_candidates, 1, 100_000)
-        if self.ik_candidates < self.goal_configurations:
-            raise ValueError(f"ik_candidates must be >= goal_configurations ({self.goal_configurations}), "
-                             f"got {self.ik_candidates}")
-        if self.ik_restarts < self.goal_configurations:
-            raise ValueError(f"ik_restarts must be >= goal_configurations ({self.goal_configurations}), "
-                             f"got {self.ik_restarts}")
-        _number("goal_separation", self.goal_separation, 0.0, 10.0)
-        _number("ik_tolerance", self.ik_tolerance, 0.0, 0.01, low_open=True)
-        _number("speed_fraction", self.speed_fraction, 0.0, 1.0, low_open=True)
-        _number("feedback_gain", self.feedback_gain, 0.0, 100.0)
-        _integer("seed", self.seed, 0, 2**31 - 1)
+            number(name, getattr(self, name), at_least=0, at_most=0.2)
+        number("joint_margin", self.joint_margin, at_least=0, at_most=0.5)
+        number("motion_resolution", self.motion_resolution, above=0, at_most=0.1)
+        non_negative("extension_range", self.extension_range)
+        integer("goal_configurations", self.goal_configurations, at_least=1)
+        integer("ik_restarts", self.ik_restarts, at_least=self.goal_configurations)
+        integer("ik_candidates", self.ik_candidates, at_least=self.goal_configurations)
+        non_negative("goal_separation", self.goal_separation)
+        number("ik_tolerance", self.ik_tolerance, above=0, at_most=0.01)
+        fraction("speed_fraction", self.speed_fraction)
+        non_negative("feedback_gain", self.feedback_gain)
+        integer("seed", self.seed, at_least=0, at_most=2**31 - 1)
 
     def as_dict(self) -> dict:
         """Returns the settings as a plain dict (for certificates and logs)."""
