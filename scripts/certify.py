@@ -3,6 +3,7 @@
 Usage: python scripts/certify.py [--robot kuka_iiwa] [--scenarios empty sparse cluttered shelf]
        [--episodes 100] [--seed 100000] [--oracle KEY=VALUE ...] [--env KEY=VALUE ...] [--overwrite]
        python scripts/certify.py --table   (the table of every certificate: results/certified/table.md)
+       python scripts/certify.py --robot panda --verify 5   (plan 5 episodes of each certificate again, compare)
 
 For each scenario, episode i resets ``NavGym/RedundantArmNav-v2`` (the current id) with seed
 ``seed + i``, exactly as ``nav-gym evaluate`` does, and the oracle (``baselines.oracle``) plans from
@@ -62,6 +63,9 @@ class Args:
     """Checkout whose results/certified/ receives the files."""
     overwrite: bool = False
     """Replace a file made with other settings."""
+    verify: int = 0
+    """Plan nothing new: plan again this many solved episodes of each certificate (spread over its seeds) with
+    its settings and say whether every plan is the one recorded (the same checks, attempts, waypoints, length)."""
     table: bool = False
     """Plan nothing: print the markdown table of the certificates under results/certified/ (and write it to
     results/certified/table.md)."""
@@ -176,7 +180,44 @@ def table(root: Path) -> str:
     return "".join(lines)
 
 
+COMPARED = ("solvable", "status", "checks", "attempts", "goal_configurations", "waypoints", "path_length_rad")
+"""The fields of an episode that a plan made again must reproduce."""
+
+
+def verify(scenario: str, args: Args) -> tuple[int, int]:
+    """Plans ``args.verify`` solved episodes of a certificate again; returns (identical, planned)."""
+    path = certificate_path(args.root, nav_gym.ENV_ID, args.robot, scenario)
+    data = json.loads(path.read_text(encoding="utf-8"))
+    solved = [e for e in data["episodes"] if e["solvable"]]
+    picked = [solved[int(k)] for k in np.linspace(0, len(solved) - 1, min(args.verify, len(solved)))]
+    env = gym.make(nav_gym.ENV_ID, robot=args.robot, scenario=scenario, **data["env_kwargs"])
+    policy = OraclePolicy.from_env(env, **data["planner_settings"])
+    same = 0
+    try:
+        for entry in picked:
+            obs, _ = env.reset(seed=entry["seed"])
+            policy.predict(obs)
+            plan = policy.plan
+            steps = np.diff(plan.path, axis=0)
+            again = {"solvable": plan.solved, "status": plan.status, "checks": plan.checks, "attempts": plan.attempts,
+                     "goal_configurations": int(len(plan.goals)), "waypoints": int(len(plan.path)),
+                     "path_length_rad": float(np.linalg.norm(steps, axis=1).sum()) if len(steps) else None}
+            differ = {k: (entry[k], again[k]) for k in COMPARED if entry[k] != again[k]}
+            same += not differ
+            print(f"{args.robot} {scenario} seed {entry['seed']}: " + ("the same plan" if not differ else
+                                                                      f"differs: {differ}"), flush=True)
+    finally:
+        policy.close()
+        env.close()
+    return same, len(picked)
+
+
 def main(args: Args) -> None:
+    if args.verify:
+        results = [verify(scenario, args) for scenario in args.scenarios]
+        same, planned = (sum(r[k] for r in results) for k in (0, 1))
+        print(f"{same}/{planned} plans identical to the certificates' at {_git('rev-parse', 'HEAD')[:7]}")
+        sys.exit(0 if same == planned else 1)
     if args.table:
         text = table(args.root)
         write_text_atomic(args.root / "results" / "certified" / "table.md", text)

@@ -100,6 +100,8 @@ def test_certify_certifies_resumes_and_tabulates(tmp_path):
     assert refused.returncode != 0 and "other settings" in refused.stderr
     table = _run(REPO / "scripts" / "certify.py", "--table", "--root", str(tmp_path))
     assert table.returncode == 0 and "| kuka_iiwa | empty | 1/1 |" in table.stdout, table.stdout
+    again = _run(REPO / "scripts" / "certify.py", "--scenarios", "empty", "--verify", "1", "--root", str(tmp_path))
+    assert again.returncode == 0 and "1/1 plans identical" in again.stdout, again.stdout[-2000:]
 
 
 def test_bench_panda_gym_worker_steps_nav_gym():
