@@ -89,6 +89,8 @@ def _summary(entries: list[dict]) -> dict:
 
 
 BUDGETS = ("check_budget", "planning_time")
+FOLLOWING = ("speed_fraction", "slowest_fraction", "time_share", "feedback_gain")
+"""OracleSettings fields of the path follower: they change no plan, so a certificate does not record them."""
 
 
 def _larger_budget(earlier: dict, header: dict) -> bool:
@@ -111,7 +113,7 @@ def certify(scenario: str, args: Args, settings: OracleSettings, env_kwargs: dic
         "env_id": nav_gym.ENV_ID, "robot": args.robot, "scenario": scenario, "env_kwargs": env_kwargs,
         "seeds": [args.seed, args.seed + args.episodes - 1],
         "planner": f"baselines.oracle: OMPL {importlib.metadata.version('ompl')} RRT-Connect in joint space",
-        "planner_settings": settings.as_dict(),
+        "planner_settings": {k: v for k, v in settings.as_dict().items() if k not in FOLLOWING},
         "solvable_means": "a path from the observed start to a goal configuration was found and re-checked "
                           "densely under the planner's rules",
     }

@@ -138,3 +138,24 @@ def test_without_ompl_the_oracle_says_how_to_install_it(monkeypatch):
     assert result.returncode == 2, result.stderr
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and 'pip install ".[oracle]"' in lines[0] and "Traceback" not in result.stderr
+
+
+def test_the_follower_rests_at_every_waypoint_and_keeps_its_speed_and_time_budget():
+    from baselines.oracle import PathFollower
+
+    path = np.array([[0.0, 0.0], [1.0, -0.5], [1.0, 0.5], [0.2, 0.5]])
+    limits = np.array([2.0, 1.0])
+    fast = PathFollower(path, limits, speed_fraction=0.7, feedback_gain=0.0, slowest_fraction=0.25, time_budget=0.0)
+    slow = PathFollower(path, limits, speed_fraction=0.7, feedback_gain=0.0, slowest_fraction=0.25, time_budget=6.0)
+    for follower in (fast, slow):
+        for t, q in zip(follower.times, path):
+            q_r, dq_r = follower.reference(t)
+            assert np.allclose(q_r, q) and np.allclose(dq_r, 0.0, atol=1e-9)
+        speeds = np.array([np.abs(follower.reference(t)[1]) / limits for t in np.linspace(0, follower.duration, 2001)])
+        assert speeds.max() <= 0.7 + 1e-9
+        # On the segment between two waypoints the reference stays on their straight line (no corner is cut).
+        for t in np.linspace(follower.times[1], follower.times[2], 50):
+            q_r = follower.reference(t)[0]
+            assert np.isclose(q_r[0], 1.0)
+    assert slow.duration == pytest.approx(6.0) and fast.duration < 6.0
+    assert np.array_equal(slow.action(slow.duration + 1.0, path[-1]), np.zeros(2))

@@ -22,6 +22,7 @@ import numpy as np
 from baselines.oracle.follower import PathFollower
 from baselines.oracle.planner import OraclePlanner, Plan, require_ompl
 from baselines.oracle.settings import OracleSettings
+from nav_gym.envs.env import DEFAULT_MAX_EPISODE_STEPS
 from nav_gym.sim.collision import CollisionChecker
 
 __all__ = ["OraclePolicy"]
@@ -49,6 +50,9 @@ class OraclePolicy:
         self.planner = OraclePlanner(u.kinematic_model, self.checker, settings)
         self._q_slice = u.observation_layout["q"]
         self._control_dt = u.config.control_dt
+        spec = getattr(env, "spec", None) or getattr(u, "spec", None)  # the time limit gym.make gave it
+        steps = getattr(spec, "max_episode_steps", None) or DEFAULT_MAX_EPISODE_STEPS
+        self._time_budget = settings.time_share * self._control_dt * steps
         self._velocity_limits = np.asarray(u.velocity_limits, dtype=np.float64)
         self._scene = None
         self.plan: Plan | None = None
@@ -67,7 +71,8 @@ class OraclePolicy:
         self._steps = 0
         self.plan = self.planner.plan(q, scene.goal, scene.obstacles)
         self._follower = (PathFollower(self.plan.path, self._velocity_limits, self.settings.speed_fraction,
-                                       self.settings.feedback_gain) if self.plan.solved else None)
+                                       self.settings.feedback_gain, self.settings.slowest_fraction, self._time_budget)
+                          if self.plan.solved else None)
 
     def predict(self, observation: Mapping[str, np.ndarray], state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:

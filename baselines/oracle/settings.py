@@ -31,9 +31,11 @@ class OracleSettings:
     ``nav_gym.kinematics.model.KinematicModel.inverse_kinematics`` finds from at most ``ik_restarts``
     seeds (the start, the start turned towards x*, then draws near it and in the joint band).
 
-    Following: the path is timed so that each joint moves at most ``speed_fraction`` of its
-    velocity limit, and the action is that timed reference's velocity plus ``feedback_gain`` (1/s)
-    times its position error, over the velocity limits.
+    Following (``baselines.oracle.follower``): each segment of the path runs with a cubic time
+    scaling (at rest at every waypoint), the whole path as slowly as fits in ``time_share`` of the
+    episode's time limit, with every joint's peak speed between ``slowest_fraction`` and
+    ``speed_fraction`` of its velocity limit; the action is that reference's velocity plus
+    ``feedback_gain`` (1/s) times its position error, over the velocity limits.
 
     RRT-Connect restarts with the next seed every ``restart_checks`` validity checks (0: never).
     Budget: at most ``check_budget`` validity checks per plan (IK, planning and re-checks: a
@@ -58,7 +60,9 @@ class OracleSettings:
     ik_candidates: int = 30
     goal_separation: float = 0.2
     ik_tolerance: float = 1e-3
-    speed_fraction: float = 0.5
+    speed_fraction: float = 0.7
+    slowest_fraction: float = 0.25
+    time_share: float = 0.6
     feedback_gain: float = 2.0
     seed: int = 0
 
@@ -79,6 +83,8 @@ class OracleSettings:
         non_negative("goal_separation", self.goal_separation)
         number("ik_tolerance", self.ik_tolerance, above=0, at_most=0.01)
         fraction("speed_fraction", self.speed_fraction)
+        number("slowest_fraction", self.slowest_fraction, above=0, at_most=self.speed_fraction)
+        fraction("time_share", self.time_share)
         non_negative("feedback_gain", self.feedback_gain)
         integer("seed", self.seed, at_least=0, at_most=2**31 - 1)
 
