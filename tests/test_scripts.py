@@ -32,7 +32,7 @@ def _digest(folder: Path) -> str:
 def test_every_script_is_covered():
     assert {p.name for p in SCRIPTS} == {
         "bench_collision.py", "bench_panda_gym.py", "bench_panda_gym_worker.py", "bench_reference.py",
-        "bench_training.py", "certify.py", "go_no_go.py", "make_golden.py", "random_policy_episodes.py",
+        "bench_training.py", "certify.py", "contact_pairs.py", "go_no_go.py", "make_golden.py", "random_policy_episodes.py",
         "reference_suite.sh", "reproduce_study_runs.py", "residual_go_no_go.py", "residual_levers.py",
         "stall_gate_probe.py", "suite_table.py", "tune_inner_loop.py"}, "a new script needs its --help and real-mode checks here"
 
@@ -86,6 +86,14 @@ def test_residual_levers_summary_tabulates_the_committed_screening():
     result = _run(REPO / "scripts" / "residual_levers.py", "summary")
     assert result.returncode == 0, result.stderr[-3000:]
     assert "l2_slow" in result.stdout and "cluttered" in result.stdout, result.stdout[-2000:]
+
+
+def test_contact_pairs_runs_and_refuses_an_id_without_contact_checks():
+    result = _run(REPO / "scripts" / "contact_pairs.py", "--scenario", "empty", "--episodes", "1")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "kuka_iiwa empty, seeds 100000-100000: success 1" in result.stdout, result.stdout[-2000:]
+    result = _run(REPO / "scripts" / "contact_pairs.py", "--env-id", "NavGym/RedundantArmNav-v1", "--episodes", "1")
+    assert result.returncode != 0 and "checks neither floor nor self contact" in result.stderr, result.stderr[-2000:]
 
 
 def test_tune_inner_loop_runs():
