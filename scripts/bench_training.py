@@ -6,10 +6,11 @@ on the residual-wrapped env and times two phases: the reference warm-up (no grad
 the reference and SB3's collection) and ``--steps`` env steps of learning (actor and critics, after
 the burn-in). ``--processes 1 2`` times one run alone, then two runs at once in two processes (two
 seeds on two cores), and prints env steps/s per run and in total, and what a 1e5-step run costs at
-those rates (5e3 warm-up steps, the rest learning; the periodic evaluation comes on top).
+those rates (5e3 warm-up steps, the rest learning; the periodic evaluation comes on top), by wall clock
+and by the run's own CPU time (which other processes on a loaded machine do not inflate).
 
     python scripts/bench_training.py                              # 1 and 2 processes, the defaults
-    python scripts/bench_training.py --processes 1 --train-args "--actor-l2-weight 1 --critic-layer-norm"
+    python scripts/bench_training.py --processes 1 --train-args="--residual-family setpoint"
 """
 
 from __future__ import annotations
@@ -60,13 +61,14 @@ def _one_run(args: Args, seed: int, queue: multiprocessing.Queue) -> None:
                               goal_gate_radius=train.goal_gate_radius, family=settings.family,
                               stall_gate=settings.stall_gate, setpoint=settings.setpoint, gamma=hp.gamma)
     model = make_model("sac" if train.algo == "sac" else train.algo, venv, learner_hp, residual=True, seed=seed)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     model.learn(-(-args.warmup // k))
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     model.learn(-(-args.steps // k), reset_num_timesteps=False)
-    t2 = time.perf_counter()
+    t2, c2 = time.perf_counter(), time.process_time()
     venv.close()
-    queue.put((args.warmup / (t1 - t0), args.steps / (t2 - t1), learner_hp))
+    queue.put((args.warmup / (t1 - t0), args.steps / (t2 - t1), learner_hp, args.warmup / (c1 - c0),
+               args.steps / (c2 - c1)))
 
 
 def main(args: Args) -> None:
@@ -84,12 +86,17 @@ def main(args: Args) -> None:
         hp = results[0][2]
         warm = [r[0] for r in results]
         learn = [r[1] for r in results]
+        warm_cpu = [r[3] for r in results]
+        learn_cpu = [r[4] for r in results]
         projected = 5000 / min(warm) + 95_000 / min(learn)
+        projected_cpu = 5000 / min(warm_cpu) + 95_000 / min(learn_cpu)
         print(f"{n} process(es): warm-up {min(warm):.0f}-{max(warm):.0f} env steps/s per run; learning "
               f"{min(learn):.0f}-{max(learn):.0f} env steps/s per run, {sum(learn):.0f} in total "
               f"(net {list(hp.net_arch)}, batch {hp.batch_size}, one gradient step per {hp.train_freq} learner "
               f"steps, {args.torch_threads} torch thread(s)); a 1e5-step run: {projected / 60:.1f} min of training "
-              "per run at these rates", flush=True)
+              f"per run at these rates; per CPU second of a run: warm-up {min(warm_cpu):.0f}, learning "
+              f"{min(learn_cpu):.0f} env steps, so a 1e5-step run needs {projected_cpu / 60:.1f} min of one core "
+              "(the figure a loaded machine does not inflate)", flush=True)
 
 
 if __name__ == "__main__":

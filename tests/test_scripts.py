@@ -34,7 +34,7 @@ def test_every_script_is_covered():
         "bench_collision.py", "bench_panda_gym.py", "bench_panda_gym_worker.py", "bench_reference.py",
         "bench_training.py", "certify.py", "contact_pairs.py", "go_no_go.py", "make_golden.py", "random_policy_episodes.py",
         "reference_suite.sh", "reproduce_study_runs.py", "residual_go_no_go.py", "residual_levers.py",
-        "stall_gate_probe.py", "suite_table.py", "tune_inner_loop.py"}, "a new script needs its --help and real-mode checks here"
+        "stall_gate_probe.py", "study_report.py", "suite_table.py", "tune_inner_loop.py"}, "a new script needs its --help and real-mode checks here"
 
 
 @pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.name)
@@ -94,6 +94,19 @@ def test_contact_pairs_runs_and_refuses_an_id_without_contact_checks():
     assert "kuka_iiwa empty, seeds 100000-100000: success 1" in result.stdout, result.stdout[-2000:]
     result = _run(REPO / "scripts" / "contact_pairs.py", "--env-id", "NavGym/RedundantArmNav-v1", "--episodes", "1")
     assert result.returncode != 0 and "checks neither floor nor self contact" in result.stderr, result.stderr[-2000:]
+
+
+def test_study_report_reports_the_committed_study_and_refuses_a_folder_without_one(tmp_path):
+    study = tmp_path / "comparison"
+    shutil.copytree(REPO / "results" / "comparison", study)
+    for name in ("summary.json", "table.md"):
+        (study / name).unlink(missing_ok=True)
+    result = _run(REPO / "scripts" / "study_report.py", "--out", str(study))
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "| sparse | reference |" in result.stdout and "oracle_row:" in result.stdout, result.stdout[-2000:]
+    assert (study / "summary.json").is_file() and (study / "table.md").is_file()
+    result = _run(REPO / "scripts" / "study_report.py", "--out", str(tmp_path / "empty"))
+    assert result.returncode != 0 and "holds no study log" in result.stderr, result.stderr[-2000:]
 
 
 def test_tune_inner_loop_runs():
