@@ -123,14 +123,19 @@ def test_reference_controller_page_carries_the_committed_tables():
 
 
 def test_the_study_answer_quotes_the_study_summary():
-    summary = json.loads((ROOT / "results" / "comparison_v1" / "summary.json").read_text())  # the v1 study's answer
-    rates = {f"{100 * record[key]:.1f}" for record in summary["records"] for key in ("success_rate", "collision_rate")}
     answer = _section(README, "### Does residual RL improve the reference?")
+    cited = re.findall(r"\((results/comparison[\w]*)/table\.md\)", answer)
+    assert cited, "the study's answer links the table it quotes"
+    rates = set()
+    for folder in cited:
+        summary = json.loads((ROOT / folder / "summary.json").read_text())
+        rates |= {f"{100 * record[key]:.1f}" for record in summary["records"]
+                  for key in ("success_rate", "collision_rate")}
+        assert summary["git_commit"][:7] in answer and summary["command"].split()[:2] == ["nav-gym", "compare"]
+        assert summary["command"] in answer
     quoted = re.findall(r"(\d+\.\d) %", answer)
     assert len(quoted) >= 4
     assert set(quoted) <= rates, sorted(set(quoted) - rates)
-    assert summary["git_commit"][:7] in answer and summary["command"].split()[:2] == ["nav-gym", "compare"]
-    assert summary["command"] in answer
 
 
 ENV_DOC_SECTIONS = ("Description", "Action Space", "Observation Space", "Rewards", "Starting State", "Episode End",
