@@ -1,7 +1,7 @@
 """Write the report of a study folder from the tasks it holds, while the study runs or after it was cut short.
 
 ``nav-gym compare`` writes ``summary.json``, ``table.md`` and the learning curves when its invocation ends;
-a study stopped mid-way (a session that ends, a machine that is needed) leaves finished tasks without a
+a study stopped mid-way (by SIGINT or SIGTERM, or a machine that shuts down) leaves finished tasks without a
 report. This script writes the same report (``agents.study.report.write_report``) from what the folder
 holds: the study is the one the folder records (``agents.study.config.study_of``), the command is the one
 its last ``start`` event in ``log.jsonl`` recorded, and the report names the tasks that are missing (its

@@ -129,8 +129,9 @@ def test_the_study_answer_quotes_the_study_summary():
     rates = set()
     for folder in cited:
         summary = json.loads((ROOT / folder / "summary.json").read_text())
-        rates |= {f"{100 * record[key]:.1f}" for record in summary["records"]
-                  for key in ("success_rate", "collision_rate")}
+        for record in summary["records"]:  # a residual's shipped model, and its final model beside it
+            for figures in (record, record.get("final") or {}):
+                rates |= {f"{100 * figures[key]:.1f}" for key in ("success_rate", "collision_rate") if key in figures}
         assert summary["git_commit"][:7] in answer and summary["command"].split()[:2] == ["nav-gym", "compare"]
         assert summary["command"] in answer
     quoted = re.findall(r"(\d+\.\d) %", answer)
