@@ -50,11 +50,8 @@ def main(args: Args) -> None:
     summary = write_report(args.out, study_of(args.out), recorded_command(args.out), [])
     if not args.quiet:
         print((args.out / "table.md").read_text(encoding="utf-8"))
-    bar = summary.get("bar", {})
-    checks = bar.get("checks", bar)
-    for name, check in checks.items():
-        if isinstance(check, dict) and "passed" in check:
-            print(f"{name}: {check['passed']} ({check.get('detail', '')})")
+    for name, check in summary["bar"]["checks"].items():  # agents.study.report.bar_checks
+        print(f"{name}: {check['passed']} ({check['detail']})")
 
 
 if __name__ == "__main__":
