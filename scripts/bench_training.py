@@ -60,7 +60,7 @@ def _one_run(args: Args, seed: int, queue: multiprocessing.Queue) -> None:
                               residual=True, scale=train.residual_scale, observation=hp.observation,
                               goal_gate_radius=train.goal_gate_radius, family=settings.family,
                               stall_gate=settings.stall_gate, setpoint=settings.setpoint, gamma=hp.gamma)
-    model = make_model("sac" if train.algo == "sac" else train.algo, venv, learner_hp, residual=True, seed=seed)
+    model = make_model(train.algo, venv, learner_hp, residual=True, seed=seed)
     t0, c0 = time.perf_counter(), time.process_time()
     model.learn(-(-args.warmup // k))
     t1, c1 = time.perf_counter(), time.process_time()
