@@ -112,9 +112,45 @@ def test_sigterm_to_the_main_process_saves_a_resumable_checkpoint(tmp_path):
     assert _resume_steps(out) >= steps + 60
 
 
-def test_a_second_sigint_during_the_save_cannot_corrupt_it(tmp_path):
+def test_a_signal_inside_a_save_is_recorded_and_the_save_completes(tmp_path, capsys):
+    """A real SIGINT raised in the middle of writing the model: the save goes on, nothing is half-written."""
+    from stable_baselines3 import SAC
+
+    from agents.training.checkpoints import save_checkpoint
+    from agents.training.signals import StopSignals
+
+    model = SAC("MlpPolicy", "Pendulum-v1", buffer_size=500, learning_starts=50, batch_size=16,
+                policy_kwargs={"net_arch": [16]}, seed=0)
+    model.learn(120)
+    save = model.save
+
+    def save_with_a_signal_inside(path, *args, **kwargs):
+        signal.raise_signal(signal.SIGINT)  # Ctrl-C pressed while the checkpoint is being written
+        save(path, *args, **kwargs)
+
+    model.save = save_with_a_signal_inside
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # the state StopSignals takes over
+    try:
+        with StopSignals() as signals, signals.deferred():
+            files = save_checkpoint(model, str(tmp_path), final=False, save_replay_buffer=True)
+    except KeyboardInterrupt:
+        pytest.fail("the signal interrupted the save")
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert signals.count == 1 and signals.received == signal.SIGINT
+    assert "SIGINT received during a save: finishing the save first" in capsys.readouterr().err
+    assert SAC.load(files.model).num_timesteps == 120  # complete: a truncated zip does not load
+    with open(files.replay_buffer, "rb") as handle:
+        assert pickle.load(handle).size() == 120
+    assert not [p for p in tmp_path.rglob(".*.tmp-*")]
+    with StopSignals() as outside:  # the same signal outside a save, before training, stops at once
+        with pytest.raises(KeyboardInterrupt):
+            signal.raise_signal(signal.SIGINT)
+    assert outside.count == 1
+
+
+def test_ctrl_c_hammered_through_the_stop_leaves_a_complete_checkpoint(tmp_path):
     out = tmp_path / "run"
-    # A 20k-transition buffer takes a moment to write: long enough for signals to land inside the save.
     run = _Training("--total-timesteps", "100000", "--buffer-size", "20000", "--out-dir", str(out), *TINY)
     run.wait_for_training(out)
     deadline = time.monotonic() + 120
@@ -123,7 +159,7 @@ def test_a_second_sigint_during_the_save_cannot_corrupt_it(tmp_path):
         time.sleep(0.02)
     code, err = run.finish()
     assert code == 130, err[-3000:]
-    assert "received during a save: finishing the save first" in err
+    assert "Traceback" not in err, err[-3000:]
     (checkpoint,) = sorted((out / "checkpoints").glob("model_*_steps.zip"))
     buffer = checkpoint.with_name(checkpoint.name.replace("model_", "model_replay_buffer_").replace(".zip", ".pkl"))
     with open(buffer, "rb") as handle:
