@@ -42,8 +42,8 @@ class _OffPolicyHyperparameters:
     is the alternative (HER, with ``reference_action`` recomputed for each relabelled goal in
     residual runs, :mod:`agents.rl.relabelling`). One gradient step every ``train_freq`` = 4 env steps
     (an update-to-data ratio of 1/4, Policy Decorator's, Yuan et al. 2025; Silver et al. 2018 use
-    0.02-0.1) is what keeps the learner above 150 env steps/s on two cores (README, "Training
-    throughput"): a (256, 256) SAC gradient step at batch 256 costs about 17 ms on one core.
+    0.02-0.1) is what holds a 1e5-step run to about 15 minutes of one core (docs/benchmarks.md, "The
+    learner's throughput"): a (256, 256) SAC gradient step at batch 256 costs about 17 ms on one core.
     """
 
     learning_rate: float = 3e-4
@@ -105,8 +105,8 @@ class SACHyperparameters(_OffPolicyHyperparameters):
     """SAC (Haarnoja et al. 2018) settings of a residual run.
 
     Started from rl-baselines3-zoo ``hyperparams/sac.yml`` ``FetchReach-v1`` (batch_size 256,
-    ent_coef "auto", HER "future" 4). Deviations, each for the residual's start (README
-    "Residual RL"): learning_rate 3e-4 (SB3's default; the zoo's 1e-3 moved the actor
+    ent_coef "auto", HER "future" 4). Deviations, each for the residual's start
+    (docs/residual-rl.md, "The start"): learning_rate 3e-4 (SB3's default; the zoo's 1e-3 moved the actor
     at once), gamma 0.99, flat observation with 3-step returns instead of HER, reference
     warm-up and critic burn-in (:mod:`agents.rl.algorithms`), a small initial spread
     (``log_std_init``) and entropy coefficient (``ent_coef="auto_0.01"``), one gradient step

@@ -81,7 +81,8 @@ def _choice(name: str, value: str, allowed) -> None:
 
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
-    """Settings of :class:`nav_gym.envs.env.RedundantArmNavEnv` (see the README's settings table).
+    """Settings of :class:`nav_gym.envs.env.RedundantArmNavEnv` (each field with its range: docs/environment.md,
+    "Settings").
 
     Geometry follows the paper: r_s,min = ``sensor_range_min``, r_s,max = ``sensor_range_max``
     (7), r_w = ``workspace_radius`` and x_w = ``workspace_center`` (6); ``workspace_center=None``

@@ -65,5 +65,5 @@ class Suite:
 REFERENCE_SUITE = Suite(robots=("kuka_iiwa", "panda"), settings=tuple(SCENARIOS),
                         policies=("reference", "reference_as_printed", "no_null_space", "no_obstacles", "oracle"))
 """The reference controller, the controller as printed, the two ablations and the privileged oracle (the
-ceiling) on every scenario, both robots: what ``scripts/reference_suite.sh`` runs (the README's reference
-tables)."""
+ceiling) on every scenario, both robots: what ``scripts/reference_suite.sh`` runs (docs/reference-controller.md,
+docs/oracle.md and the README's key results)."""
