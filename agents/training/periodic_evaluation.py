@@ -31,6 +31,8 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
 
+from agents.training.csv_rows import append_rows
+
 __all__ = ["PeriodicEvaluation", "CURVE_FIELDS", "EPISODE_FIELDS", "read_curve", "read_episodes", "score",
            "MODELS", "point_model_path"]
 
@@ -159,11 +161,11 @@ class PeriodicEvaluation(BaseCallback):
             "residual_norm_mean": float(norms.mean()), "residual_norm_p95": float(np.percentile(norms, 95)),
             "residual_norm_max": float(norms.max()), "critic_mc_corr": corr, "critic_mc_bias": bias,
         }
-        self._append_episodes([{"timesteps": self.env_steps, "seed": seed,
-                                "success": int(bool(info.get("is_success", False))),
-                                "collision": int(bool(info.get("collision", False))), "return": total,
-                                "final_distance": float(info.get("distance_to_goal", np.nan))}
-                               for seed, (info, total) in zip(self.seeds, finals)])
+        episodes = [{"timesteps": self.env_steps, "seed": seed, "success": int(bool(info.get("is_success", False))),
+                     "collision": int(bool(info.get("collision", False))), "return": total,
+                     "final_distance": float(info.get("distance_to_goal", np.nan))}
+                    for seed, (info, total) in zip(self.seeds, finals)]
+        append_rows(self.episodes_path, EPISODE_FIELDS, episodes)
         if self.save_models:
             self._save_model(point_model_path(self.run_dir, self.env_steps))
         self._append(row)
@@ -220,27 +222,9 @@ class PeriodicEvaluation(BaseCallback):
             vec_normalize.save(target + ".tmp")
             os.replace(target + ".tmp", target)
 
-    def _append_episodes(self, rows: list[dict[str, Any]]) -> None:
-        os.makedirs(os.path.dirname(self.episodes_path), exist_ok=True)
-        new = not os.path.isfile(self.episodes_path)
-        with open(self.episodes_path, "a", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=EPISODE_FIELDS)
-            if new:
-                writer.writeheader()
-            writer.writerows(rows)
-            f.flush()
-            os.fsync(f.fileno())
-
     def _append(self, row: dict[str, float]) -> None:
-        os.makedirs(os.path.dirname(self.curve_path), exist_ok=True)
-        new = not os.path.isfile(self.curve_path)
-        with open(self.curve_path, "a", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=CURVE_FIELDS)
-            if new:
-                writer.writeheader()
-            writer.writerow({k: (int(row[k]) if k in ("timesteps", "episodes") else row[k]) for k in CURVE_FIELDS})
-            f.flush()
-            os.fsync(f.fileno())
+        append_rows(self.curve_path, CURVE_FIELDS,
+                    [{k: (int(row[k]) if k in ("timesteps", "episodes") else row[k]) for k in CURVE_FIELDS}])
         self.rows.append(row)
 
     def _record_if_due(self) -> None:

@@ -49,6 +49,7 @@ from agents.rl.loading import load_trained_policy
 from agents.rl.run_files import CONFIG_NAME, MODEL_NAME, SELECTION, SELECTION_NAME, model_steps
 from agents.rl.validation import (COLLISION_MARGIN, SELECTION_ALPHA, VALIDATION_EPISODES, VALIDATION_SEED,
                                   validation_seeds)
+from agents.training.csv_rows import append_rows
 from agents.training.periodic_evaluation import read_curve
 from nav_gym.evaluation.episode import run_episode
 from nav_gym.reporting import write_json
@@ -59,6 +60,8 @@ __all__ = ["ALPHA", "COLLISION_MARGIN", "Outcomes", "Verdict", "choose", "candid
 
 ALPHA = SELECTION_ALPHA
 """Family-wise level of the one-sided test that a candidate beats the reference."""
+SELECTION_FIELDS = ("seed", "success", "collision", "return", "final_distance")
+"""Columns of ``selection/model_<N>_steps.csv``: one validation episode of a candidate a row."""
 
 _POINT_MODEL = re.compile(r"^model_(\d+)_steps\.zip$")
 
@@ -171,19 +174,13 @@ def _play(model: str, seeds: Sequence[int], path: str, progress: Callable[[str],
     policy = load_trained_policy(model)
     env = gym.make(policy.env_id, **policy.env_kwargs)
     try:
-        new = not os.path.isfile(path)
-        with open(path, "a", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=("seed", "success", "collision", "return", "final_distance"))
-            if new:
-                writer.writeheader()
-            for seed in seeds:
-                if seed in done:
-                    continue
-                record = run_episode(env, policy, seed)[0]
-                writer.writerow({"seed": seed, "success": int(bool(record["success"])),
-                                 "collision": int(bool(record["collision"])), "return": record["return"],
-                                 "final_distance": record["final_distance"]})
-                f.flush()
+        for seed in seeds:
+            if seed in done:
+                continue
+            record = run_episode(env, policy, seed)[0]
+            append_rows(path, SELECTION_FIELDS, [{
+                "seed": seed, "success": int(bool(record["success"])), "collision": int(bool(record["collision"])),
+                "return": record["return"], "final_distance": record["final_distance"]}])
     finally:
         env.close()
     progress(f"played {model} on {len(seeds)} validation episodes")
