@@ -224,6 +224,13 @@ def test_bar_checks_against_hand_computed_intervals(tmp_path):
     unmeasured = bar_checks(tmp_path, config, {("cluttered", "reference"): reference}, missing=[])
     assert all(unmeasured[k]["passed"] is None for k in ("cluttered_residual_above_reference",
                                                          "sparse_default_residual_holds", "pooled_episodes"))
+    # What is missing is named, and the remedy is to resume, not to rerun: the reference on cluttered ran.
+    detail = unmeasured["cluttered_residual_above_reference"]["detail"]
+    assert "cluttered/residual_sac and cluttered/residual_sac_setpoint not finished yet" in detail
+    assert "cluttered/reference" not in detail
+    assert unmeasured["sparse_default_residual_holds"]["detail"] == (
+        "not measured: sparse/reference and sparse/residual_sac not finished yet (the same nav-gym compare resumes "
+        "the study)")
 
 
 # ---------------------------------------------------------------------------------------------- on Ray

@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from agents.study.config import StudyConfig, plan
+from agents.study.report import bar_checks
 from agents.study.tasks import FINAL
 from nav_gym.evaluation.certificates import Certificate
 from nav_gym.evaluation.runner import DEFAULT_SEED
@@ -130,6 +131,7 @@ def test_tasks_at_two_commits_fail_the_one_commit_check_and_the_dry_run_names_th
     assert check["passed"] is False and "one_commit" in summary["bar"]["failed_checks"]
     assert summary["commits"] == ["a" * 40, "b" * 40]
     assert "7 task(s) at aaaaaaaaaaaa" in check["detail"] and "1 task(s) at bbbbbbbbbbbb" in check["detail"]
+    assert "--rerun-other-commits" in check["detail"] and "resumes" not in check["detail"]
     assert "one_commit (" in (tmp_path / "table.md").read_text()
 
     monkeypatch.setattr(run, "source_commit", lambda: "a" * 40)  # the code that runs now is at a
@@ -142,6 +144,9 @@ def test_tasks_at_two_commits_fail_the_one_commit_check_and_the_dry_run_names_th
     _study(tmp_path)  # every task at one commit
     assert _report(tmp_path)["bar"]["checks"]["one_commit"] == {
         "passed": True, "commits": ["a" * 40], "detail": "every task ran at aaaaaaaaaaaa"}
+    unfinished = bar_checks(tmp_path, CONFIG, {}, missing=["sparse/pure_sac/seed0"])["one_commit"]
+    assert unfinished["passed"] is False and "1 task(s) not finished" in unfinished["detail"]
+    assert "--rerun-other-commits" not in unfinished["detail"] and "resumes the study" in unfinished["detail"]
     dirty = {t.label: "a" * 40 + "-dirty" for t in plan(CONFIG)}
     _study(tmp_path, commits=dirty)
     assert _report(tmp_path)["bar"]["checks"]["one_commit"]["passed"] is False  # uncommitted code is no commit

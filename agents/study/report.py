@@ -181,8 +181,12 @@ def _cluttered(config: StudyConfig, by: dict[tuple[str, str], dict[str, Any]]) -
     residuals = [m for m in config.learned if METHODS[m].residual]
     base = by.get((BAR_CLUTTERED, BASELINE))
     measured = {m: by[(BAR_CLUTTERED, m)] for m in residuals if (BAR_CLUTTERED, m) in by}
-    if BAR_CLUTTERED not in config.settings or base is None or not measured:
-        return _unmeasured(f"{BAR_CLUTTERED}/{BASELINE} and a learned residual on {BAR_CLUTTERED} need results")
+    if BAR_CLUTTERED not in config.settings:
+        return _unmeasured(f"the study has no {BAR_CLUTTERED} setting")
+    if base is None or not measured:
+        absent = ([f"{BAR_CLUTTERED}/{BASELINE}"] if base is None else []) + \
+            ([f"{BAR_CLUTTERED}/{m}" for m in residuals] if not measured else [])
+        return _unmeasured(f"{' and '.join(absent)} not finished yet (the same nav-gym compare resumes the study)")
     limit = base["collision_rate"] + COLLISION_MARGIN
     per_method, parts = {}, []
     for method, row in measured.items():
@@ -203,8 +207,11 @@ def _cluttered(config: StudyConfig, by: dict[tuple[str, str], dict[str, Any]]) -
 
 def _sparse(config: StudyConfig, by: dict[tuple[str, str], dict[str, Any]]) -> dict[str, Any]:
     row, base = by.get((BAR_SPARSE, DEFAULT_RESIDUAL)), by.get((BAR_SPARSE, BASELINE))
-    if BAR_SPARSE not in config.settings or row is None or base is None:
-        return _unmeasured(f"{BAR_SPARSE}/{DEFAULT_RESIDUAL} and {BAR_SPARSE}/{BASELINE} need results")
+    if BAR_SPARSE not in config.settings:
+        return _unmeasured(f"the study has no {BAR_SPARSE} setting")
+    if row is None or base is None:
+        absent = [f"{BAR_SPARSE}/{m}" for m, r in ((BASELINE, base), (DEFAULT_RESIDUAL, row)) if r is None]
+        return _unmeasured(f"{' and '.join(absent)} not finished yet (the same nav-gym compare resumes the study)")
     floor = base["success_rate"] - SPARSE_MARGIN
     passed = bool(row["success_rate"] >= floor - 1e-12)
     return {"passed": passed, DEFAULT_RESIDUAL: row["success_rate"], "reference": base["success_rate"],
@@ -232,7 +239,12 @@ def _one_commit(out: Path, config: StudyConfig, missing: Sequence[str]) -> dict[
                  for commit, labels in grouped.items()]
         if missing:
             parts.append(f"{len(missing)} task(s) not finished")
-        detail = "; ".join(parts) + ": rerun the tasks not at one commit (nav-gym compare --rerun-other-commits)"
+        remedies = []
+        if len(grouped) > 1 or not clean:
+            remedies.append("rerun the tasks not at one commit (nav-gym compare --rerun-other-commits)")
+        if missing:
+            remedies.append("finish the others (the same nav-gym compare resumes the study)")
+        detail = "; ".join(parts) + ": " + " and ".join(remedies)
     return {"passed": passed, "commits": sorted(grouped), "detail": detail}
 
 
