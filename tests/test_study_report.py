@@ -119,6 +119,13 @@ def test_the_report_names_the_ceiling_the_oracle_row_and_the_solvable_share(tmp_
     assert "| cluttered | oracle (privileged) | 80.0 [" in table
     assert "| sparse | reference | 90.0 [" in table and "| not certified |" in table
     assert summary["bar"]["checks"]["oracle_row"]["passed"] is True
+    stalls = records[("cluttered", "residual_sac")]["reference_stalls"]
+    timeouts = records[("cluttered", "reference")]["outcomes"].get("timeout", 0)
+    seeds = len(records[("cluttered", "residual_sac")]["seeds"])
+    assert stalls["stalls"] == timeouts and stalls["pairs"] == timeouts * seeds
+    assert stalls["escaped"] + stalls["collided"] + stalls["stalled"] + stalls["other"] == stalls["pairs"]
+    assert timeouts > 0  # the fake study's reference stalls, so the table row below exists
+    assert f"| cluttered | residual_sac (shipped) | {timeouts} | {timeouts * seeds} | {stalls['escaped']} |" in table
 
 
 def test_tasks_at_two_commits_fail_the_one_commit_check_and_the_dry_run_names_their_reruns(tmp_path, certified,

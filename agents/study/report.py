@@ -49,6 +49,7 @@ import pandas as pd
 
 from agents.study.config import METHODS, StudyConfig, env_kwargs, plan, read_json, write_json_atomic
 from agents.study.curves import mean_curve, plot_learning_curves
+from agents.study.stalls import CLOSER, stall_escapes
 from agents.study.tasks import FINAL
 from agents.study.videos import replaced_runs, video_status
 from nav_gym.evaluation.certificates import find_certificate
@@ -393,7 +394,35 @@ def _table(records: list[dict[str, Any]], command: str, wall: float, compute: fl
         lines.append(row(r, r["label"] + (" (shipped)" if r.get("final") else ""), r, _vs(r)))
         if r.get("final"):
             lines.append(row(r, r["label"] + " (final)", r["final"], _vs(r["final"])))
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines) + "\n" + _stalls_table(records)
+
+
+def _stalls_table(records: list[dict[str, Any]]) -> str:
+    """Returns the table of the reference's stalls (timeouts) and how each method's paired episodes end."""
+    rows = []
+    for r in records:
+        for name, figures in ((r["label"] + (" (shipped)" if r.get("final") else ""), r),
+                              (r["label"] + " (final)", r.get("final") or {})):
+            stalls = figures.get("reference_stalls")
+            if not stalls or not stalls["stalls"]:
+                continue
+            rows.append(f"| {r['setting']} | {name} | {stalls['stalls']} | {stalls['pairs']} | {stalls['escaped']} | "
+                        f"{stalls['collided']} | {stalls['stalled']} | {stalls['closer']} | "
+                        f"{_metres(stalls['median_final_distance_reference'])} | "
+                        f"{_metres(stalls['median_final_distance'])} |")
+    if not rows:
+        return ""
+    return "\n".join([
+        "", f"The reference's stalls (held-out episodes it ends by the time limit) and how each method's episodes on "
+        f"the same seeds end (every training seed's: pairs = stalls x seeds); nearer: stalled too, yet "
+        f">= {100 * CLOSER:.0f} cm nearer the goal than the reference (agents/study/stalls.py).", "",
+        "| setting | method | reference stalls | pairs | escaped (success) | collided | stalled too | nearer | "
+        "reference's final distance (median) | method's final distance (median) |",
+        "|---|---|---|---|---|---|---|---|---|---|", *rows]) + "\n"
+
+
+def _metres(value: float | None) -> str:
+    return "-" if value is None else f"{value:.3f} m"
 
 
 def _figures(row: dict[str, Any]) -> dict[str, Any]:
@@ -438,17 +467,20 @@ def write_report(out: Path, config: StudyConfig, command: Sequence[str], failure
                                    if row.get("certified_n") else None)}
             if method != BASELINE:
                 record["vs_reference"] = paired(episodes, setting, method)
+                record["reference_stalls"] = stall_escapes(episodes, setting, method)
             curve = mean_curve(out, setting, method, config.seeds) if spec.learned else None
             if curve is not None and base is not None:
                 record["steps_to_reach_reference"] = steps_to_reach_reference(*curve, base["success_rate"])
             final = final_by.get((setting, method))
             if final is not None:
                 combined = pd.concat([episodes[episodes["policy"] == BASELINE], finals], ignore_index=True)
-                record["final"] = {**_figures(final), "vs_reference": paired(combined, setting, method)}
+                record["final"] = {**_figures(final), "vs_reference": paired(combined, setting, method),
+                                   "reference_stalls": stall_escapes(combined, setting, method)}
             summary_records.append(record)
     missing = [t.label for t in plan(config) if not (out / t.directory / "result.json").is_file()]
     checks = bar_checks(out, config, by, missing)
-    shelf = {r["method"]: {"success_rate": r["success_rate"], "outcomes": r["outcomes"]}
+    shelf = {r["method"]: {"success_rate": r["success_rate"], "outcomes": r["outcomes"],
+                           "reference_stalls": r.get("reference_stalls")}
              for r in summary_records if r["setting"] == "shelf"}
     failed = [name for name, check in checks.items() if check["passed"] is not True]
     wall, compute = study_walls(out)
