@@ -132,7 +132,11 @@ def test_the_study_answer_quotes_the_study_summary():
         for record in summary["records"]:  # a residual's shipped model, and its final model beside it
             for figures in (record, record.get("final") or {}):
                 rates |= {f"{100 * figures[key]:.1f}" for key in ("success_rate", "collision_rate") if key in figures}
-        assert summary["git_commit"][:7] in answer and summary["command"].split()[:2] == ["nav-gym", "compare"]
+        # The figures' commit is the one the tasks ran at (the report may be written later, by newer code); a
+        # report from before summary.json listed them (results/comparison_v1) names its own commit.
+        commits = summary.get("commits") or [summary["git_commit"]]
+        assert all(commit[:7] in answer for commit in commits), commits
+        assert summary["command"].split()[:2] == ["nav-gym", "compare"]
         assert summary["command"] in answer
     quoted = re.findall(r"(\d+\.\d) %", answer)
     assert len(quoted) >= 4

@@ -502,7 +502,8 @@ def write_report(out: Path, config: StudyConfig, command: Sequence[str], failure
     table += "\nBar: " + ("reached." if not failed else "not reached; failed checks: " + "; ".join(
         f"{name} ({checks[name]['detail']})" for name in failed) + ".") + "\n"
     counts = collections.Counter(commit[:12] if commit else "not recorded" for commit in commits.values())
-    table += "\nCode the tasks ran at (git commit: tasks): " + ", ".join(f"{c}: {n}" for c, n in counts.items()) + ".\n"
+    table += ("\nCode the tasks ran at (git commit: tasks): " + ", ".join(f"{c}: {n}" for c, n in counts.items())
+              + f"; this report was written by the code at {str(summary['git_commit'])[:12]}.\n")
     if summary["videos"]:
         table += "\nVideos (`videos/`; each setting's methods on the same held-out episode): " + ", ".join(
             f"[{name}]({video['file']}) (episode {video['episode']}, {video['outcome']})"
