@@ -129,12 +129,17 @@ def test_a_signal_inside_a_save_is_recorded_and_the_save_completes(tmp_path, cap
         save(path, *args, **kwargs)
 
     model.save = save_with_a_signal_inside
-    previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # the state StopSignals takes over
+    # Python's own Ctrl-C handler, the state StopSignals takes over (a suite run under nohup ignores SIGINT).
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
-        with StopSignals() as signals, signals.deferred():
-            files = save_checkpoint(model, str(tmp_path), final=False, save_replay_buffer=True)
-    except KeyboardInterrupt:
-        pytest.fail("the signal interrupted the save")
+        try:
+            with StopSignals() as signals, signals.deferred():
+                files = save_checkpoint(model, str(tmp_path), final=False, save_replay_buffer=True)
+        except KeyboardInterrupt:
+            pytest.fail("the signal interrupted the save")
+        with StopSignals() as outside:  # the same signal outside a save, before training, stops at once
+            with pytest.raises(KeyboardInterrupt):
+                signal.raise_signal(signal.SIGINT)
     finally:
         signal.signal(signal.SIGINT, previous)
     assert signals.count == 1 and signals.received == signal.SIGINT
@@ -143,9 +148,6 @@ def test_a_signal_inside_a_save_is_recorded_and_the_save_completes(tmp_path, cap
     with open(files.replay_buffer, "rb") as handle:
         assert pickle.load(handle).size() == 120
     assert not [p for p in tmp_path.rglob(".*.tmp-*")]
-    with StopSignals() as outside:  # the same signal outside a save, before training, stops at once
-        with pytest.raises(KeyboardInterrupt):
-            signal.raise_signal(signal.SIGINT)
     assert outside.count == 1
 
 
