@@ -391,18 +391,24 @@ def _table(records: list[dict[str, Any]], command: str, wall: float, compute: fl
                 f"{reach if reach is not None else '-'} |")
 
     for r in records:
-        lines.append(row(r, r["label"] + (" (shipped)" if r.get("final") else ""), r, _vs(r)))
-        if r.get("final"):
-            lines.append(row(r, r["label"] + " (final)", r["final"], _vs(r["final"])))
+        for name, figures in _models(r):
+            lines.append(row(r, name, figures, _vs(figures)))
     return "\n".join(lines) + "\n" + _stalls_table(records)
+
+
+def _models(record: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:
+    """Returns the rows of a record's table lines: (name, figures) of its shipped model and, for a residual
+    that shipped a chosen model, of its final model."""
+    if not record.get("final"):
+        return [(record["label"], record)]
+    return [(record["label"] + " (shipped)", record), (record["label"] + " (final)", record["final"])]
 
 
 def _stalls_table(records: list[dict[str, Any]]) -> str:
     """Returns the table of the reference's stalls (timeouts) and how each method's paired episodes end."""
     rows = []
     for r in records:
-        for name, figures in ((r["label"] + (" (shipped)" if r.get("final") else ""), r),
-                              (r["label"] + " (final)", r.get("final") or {})):
+        for name, figures in _models(r):
             stalls = figures.get("reference_stalls")
             if not stalls or not stalls["stalls"]:
                 continue
