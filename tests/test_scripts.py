@@ -32,7 +32,7 @@ def _digest(folder: Path) -> str:
 def test_every_script_is_covered():
     assert {p.name for p in SCRIPTS} == {
         "bench_collision.py", "bench_panda_gym.py", "bench_panda_gym_worker.py", "bench_reference.py",
-        "bench_training.py", "certify.py", "contact_pairs.py", "go_no_go.py", "make_golden.py", "random_policy_episodes.py",
+        "bench_training.py", "certify.py", "contact_pairs.py", "go_no_go.py", "guidance_probe.py", "make_golden.py", "random_policy_episodes.py",
         "reference_suite.sh", "reproduce_study_runs.py", "residual_go_no_go.py", "residual_levers.py",
         "stall_gate_probe.py", "study_report.py", "suite_table.py", "tune_inner_loop.py"}, "a new script needs its --help and real-mode checks here"
 
@@ -170,3 +170,50 @@ def test_reference_suite_runs_one_episode_per_robot(tmp_path):
     assert result.returncode == 0, result.stderr[-3000:]
     runs = sorted((tmp_path / "results" / "reference_suite").glob("*/*/no_obstacles/run.json"))
     assert len(runs) == 2 and all((run.parent / "episodes.csv").is_file() for run in runs)
+
+
+def _guidance_probe():
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("guidance_probe", REPO / "scripts" / "guidance_probe.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclass looks its module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_guidance_probe_resamples_the_oracle_path_by_arc_length():
+    import numpy as np
+    from nav_gym.kinematics.model import KinematicModel
+    from nav_gym.robots import ROBOTS
+    model = KinematicModel(ROBOTS["kuka_iiwa"], n_sensors=8)
+    path = np.array([np.zeros(7), np.r_[0.8, 0.4, 0.0, -0.6, 0.0, 0.5, 0.0], np.r_[1.2, 0.2, 0.3, -1.0, 0.2, 0.3, 0.0]])
+    stations = _guidance_probe().end_effector_path(model, path, 0.05)
+    steps = np.linalg.norm(np.diff(stations, axis=0), axis=1)
+    assert np.all(steps <= 0.05 + 1e-9) and np.all(steps[:-1] > 0.04)  # chords of 5 cm arcs on a smooth curve
+    assert np.allclose(stations[-1], model.end_effector(path[-1]))  # ends where the path ends
+    assert np.linalg.norm(stations[0] - model.end_effector(path[0])) == pytest.approx(0.05, abs=0.005)
+
+
+def test_guidance_probe_bounds_a_subgoal_to_the_setpoint_familys_reach():
+    import numpy as np
+    bounded = _guidance_probe().bounded_subgoal
+    goal = np.array([0.5, 0.0, 0.5])
+    far = goal + np.array([1.0, 0.0, 0.0])  # d = 1 m >= r: the reach is delta_max
+    inside = goal + np.array([0.0, 0.1, 0.0])
+    assert np.allclose(bounded(inside, far, goal, 0.3, 0.2), inside)
+    out = bounded(goal + np.array([0.0, 0.0, 0.5]), far, goal, 0.3, 0.2)
+    assert np.allclose(out, goal + np.array([0.0, 0.0, 0.2]))  # projected onto the ball, same direction
+    near = goal + np.array([0.15, 0.0, 0.0])  # d = r / 2: the reach halves, g(d) = d / r
+    assert np.allclose(bounded(goal + np.array([0.0, 0.3, 0.0]), near, goal, 0.3, 0.2), goal + np.array([0.0, 0.1, 0.0]))
+
+
+def test_guidance_probe_runs_and_records(tmp_path):
+    pytest.importorskip("ompl", reason='the oracle plans with OMPL: pip install ".[oracle]"')
+    out = tmp_path / "guidance.jsonl"
+    result = _run(REPO / "scripts" / "guidance_probe.py", "--scenario", "empty", "--episodes", "1", "--bounded",
+                  "--out", str(out))
+    assert result.returncode == 0, result.stderr[-3000:]
+    import json
+    (record,) = [json.loads(line) for line in out.read_text().splitlines()]
+    assert record["env_id"] == "NavGym/RedundantArmNav-v2" and record["bounded"] and record["seeds"] == [50000, 50000]
+    assert record["planned"] == 1 and record["success"] == 1 and record["rows"][0]["seed"] == 50000

@@ -1,0 +1,138 @@
+"""What guidance alone can do for the reference where it stalls: the unchanged reference steered by a privileged path.
+
+A set-point residual (``agents/rl/setpoint.py``) can only move the goal the reference is given. This probe
+gives the reference the best guidance there is, read from the oracle's plan (privileged: the true scene,
+``baselines.oracle``), and measures whether it then reaches the goal. If it does not, no learned set-point
+residual can, and what is missing is authority over the controller itself (the velocity residual, or its
+parameters: the ``--env sensor_range_max=...`` runs show what a shorter sensing radius does).
+
+For each episode the oracle plans a joint path at reset; its end-effector positions, resampled every
+``--spacing`` metres along the path, are the waypoints. At every control step the waypoint nearest the
+end-effector (searched forward from the last one found, so progress never goes back) marks the progress, and
+the reference is given the waypoint ``--lookahead`` further on as its goal (``desired_goal``; a carrot, as in
+pure pursuit); the last waypoint is the true goal x*, and success is the environment's own. ``--bounded``
+restricts each sub-goal to what the set-point family can express: x_sub = x* + min(1, d / r) delta with
+|delta| <= delta_max (its defaults, ``SetpointSettings``), the waypoint projected onto that ball.
+
+Seeds are the validation seeds (``agents.rl.validation``), never the held-out ones. One line per variant:
+
+    python scripts/guidance_probe.py --scenario shelf --episodes 30
+    python scripts/guidance_probe.py --scenario shelf --episodes 30 --bounded
+    python scripts/guidance_probe.py --scenario shelf --episodes 30 --env sensor_range_max=0.2
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import statistics
+
+import gymnasium as gym
+import numpy as np
+import tyro
+
+from nav_gym.cli.settings import EnvSettings, env_settings
+
+
+@dataclasses.dataclass
+class Args:
+    scenario: str = "shelf"
+    episodes: int = 30
+    robot: str = "kuka_iiwa"
+    spacing: float = 0.05
+    """Distance (m) between two waypoints along the oracle's end-effector path."""
+    lookahead: int = 3
+    """The sub-goal is this many waypoints ahead of the waypoint nearest the end-effector (a carrot)."""
+    window: int = 10
+    """The nearest waypoint is searched among this many from the last one found (progress never goes back)."""
+    bounded: bool = False
+    """Restrict every sub-goal to the set-point family's reach (x* + min(1, d/r) delta, |delta| <= delta_max)."""
+    env: EnvSettings = ()
+    """Environment settings KEY=VALUE (as ``nav-gym evaluate --env``)."""
+    out: str | None = None
+    """Append one JSON line with the variant's figures to this file."""
+
+
+def end_effector_path(kinematic_model, path: np.ndarray, spacing: float) -> np.ndarray:
+    """Returns the end-effector positions along a joint path, resampled every ``spacing`` metres of arc length."""
+    dense = [path[0]]
+    for a, b in zip(path[:-1], path[1:]):
+        n = max(1, int(np.ceil(np.max(np.abs(b - a)) / 0.02)))
+        dense.extend(a + (b - a) * t for t in np.linspace(0, 1, n + 1)[1:])
+    points = np.array([kinematic_model.end_effector(q) for q in dense])
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+    stations = np.append(np.arange(spacing, arc[-1], spacing), arc[-1])
+    return np.stack([np.interp(stations, arc, points[:, k]) for k in range(3)], axis=1)
+
+
+def bounded_subgoal(waypoint: np.ndarray, x_e: np.ndarray, goal: np.ndarray, radius: float, max_offset: float) -> np.ndarray:
+    """Returns the point nearest ``waypoint`` that the set-point family can set: x* + min(1, d/r) delta, |delta| <= delta_max."""
+    reach = min(1.0, float(np.linalg.norm(x_e - goal)) / radius) * max_offset
+    offset = waypoint - goal
+    norm = float(np.linalg.norm(offset))
+    return goal + (offset if norm <= reach else offset * (reach / norm))
+
+
+def main(args: Args) -> None:
+    import nav_gym  # noqa: F401
+    from agents.rl.loading import make_env_id
+    from agents.rl.setpoint import SetpointSettings
+    from agents.rl.validation import validation_seeds
+    from baselines.oracle.planner import OraclePlanner
+    from baselines.oracle.settings import OracleSettings
+    from baselines.reference import ReferencePolicy
+    from nav_gym.sim.collision import CollisionChecker
+
+    env = gym.make(make_env_id(), scenario=args.scenario, robot=args.robot, **env_settings(args.env))
+    u = env.unwrapped
+    reference = ReferencePolicy.from_env(env)
+    checker = CollisionChecker(u.robot, floor=u.config.floor_collision, self_collision=u.config.self_collision)
+    planner = OraclePlanner(u.kinematic_model, checker, OracleSettings())
+    setpoint = SetpointSettings()
+    q_slice = u.observation_layout["q"]
+    rows = []
+    for seed in validation_seeds(args.episodes):
+        obs, _ = env.reset(seed=seed)
+        plan = planner.plan(np.asarray(obs["observation"], dtype=np.float64)[q_slice], u.scene.goal, u.scene.obstacles)
+        if not plan.solved:
+            rows.append({"seed": seed, "planned": False})
+            continue
+        waypoints = end_effector_path(u.kinematic_model, plan.path, args.spacing)
+        waypoints[-1] = obs["desired_goal"]
+        goal = np.asarray(obs["desired_goal"], dtype=np.float64)
+        progress, done = 0, False
+        while not done:
+            x_e = np.asarray(obs["achieved_goal"], dtype=np.float64)
+            ahead = waypoints[progress:progress + args.window]
+            progress += int(np.argmin(np.linalg.norm(ahead - x_e, axis=1)))
+            i = min(progress + args.lookahead, len(waypoints) - 1)
+            target = (bounded_subgoal(waypoints[i], x_e, goal, setpoint.radius, setpoint.max_offset)
+                      if args.bounded else waypoints[i])
+            guided = dict(obs)
+            guided["desired_goal"] = target.astype(np.float32)
+            action, _ = reference.predict(guided)
+            obs, _, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+        rows.append({"seed": seed, "planned": True, "success": bool(info["is_success"]), "collision": bool(info["collision"]),
+                     "final_distance": float(np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"])),
+                     "waypoints": len(waypoints), "reached": progress})
+    env.close()
+    checker.close()
+    planned = [r for r in rows if r["planned"]]
+    figures = {
+        "env_id": nav_gym.ENV_ID, "scenario": args.scenario, "robot": args.robot, "episodes": len(rows),
+        "seeds": [rows[0]["seed"], rows[-1]["seed"]], "spacing": args.spacing, "lookahead": args.lookahead,
+        "bounded": args.bounded, "env": list(args.env), "planned": len(planned),
+        "success": sum(r["success"] for r in planned), "collision": sum(r["collision"] for r in planned),
+        "median_final_distance": round(statistics.median(r["final_distance"] for r in planned), 3) if planned else None,
+        "median_share_of_waypoints_reached": (round(statistics.median(r["reached"] / (r["waypoints"] - 1) for r in planned), 2)
+                                              if planned else None),
+    }
+    print(json.dumps(figures))
+    if args.out:
+        with open(args.out, "a") as f:
+            f.write(json.dumps({**figures, "rows": rows}) + "\n")
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))
