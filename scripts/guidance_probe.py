@@ -1,10 +1,12 @@
 """What guidance alone can do for the reference where it stalls: the unchanged reference steered by a privileged path.
 
 A set-point residual (``agents/rl/setpoint.py``) can only move the goal the reference is given. This probe
-gives the reference the best guidance there is, read from the oracle's plan (privileged: the true scene,
-``baselines.oracle``), and measures whether it then reaches the goal. If it does not, no learned set-point
-residual can, and what is missing is authority over the controller itself (the velocity residual, or its
-parameters: the ``--env sensor_range_max=...`` runs show what a shorter sensing radius does).
+gives the reference guidance read from the oracle's plan (privileged: the true scene, ``baselines.oracle``),
+a path known to be collision-free, and measures whether it then reaches the goal. Guidance of this kind is
+not proven the best there is, but where it leaves the reference stalled a learned set-point residual has
+little to find, and what is missing is authority over the controller itself: the velocity residual, or
+the controller's parameters (the ``--env sensor_range_max=...`` variants show what a shorter sensing radius
+does, with and without guidance).
 
 For each episode the oracle plans a joint path at reset; its end-effector positions, resampled every
 ``--spacing`` metres along the path, are the waypoints. At every control step the waypoint nearest the
@@ -19,6 +21,7 @@ Seeds are the validation seeds (``agents.rl.validation``), never the held-out on
     python scripts/guidance_probe.py --scenario shelf --episodes 30
     python scripts/guidance_probe.py --scenario shelf --episodes 30 --bounded
     python scripts/guidance_probe.py --scenario shelf --episodes 30 --env sensor_range_max=0.2
+    python scripts/guidance_probe.py --scenario shelf --episodes 30 --no-guide --env sensor_range_max=0.2
 """
 
 from __future__ import annotations
@@ -26,6 +29,9 @@ from __future__ import annotations
 import dataclasses
 import json
 import statistics
+import subprocess
+import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -45,12 +51,23 @@ class Args:
     """The sub-goal is this many waypoints ahead of the waypoint nearest the end-effector (a carrot)."""
     window: int = 10
     """The nearest waypoint is searched among this many from the last one found (progress never goes back)."""
+    guide: bool = True
+    """Steer along the oracle's path; ``--no-guide`` runs the reference towards x* alone (the baseline of each variant)."""
     bounded: bool = False
     """Restrict every sub-goal to the set-point family's reach (x* + min(1, d/r) delta, |delta| <= delta_max)."""
     env: EnvSettings = ()
     """Environment settings KEY=VALUE (as ``nav-gym evaluate --env``)."""
     out: str | None = None
     """Append one JSON line with the variant's figures to this file."""
+
+
+def head_commit() -> str:
+    """Returns the checkout's HEAD commit, with ``-dirty`` when a tracked file has uncommitted changes."""
+    repo = Path(__file__).resolve().parents[1]
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True).stdout.strip()
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=repo, capture_output=True,
+                           text=True).stdout.strip()
+    return (head or "unknown") + ("-dirty" if dirty else "")
 
 
 def end_effector_path(kinematic_model, path: np.ndarray, spacing: float) -> np.ndarray:
@@ -81,8 +98,10 @@ def main(args: Args) -> None:
     from baselines.oracle.planner import OraclePlanner
     from baselines.oracle.settings import OracleSettings
     from baselines.reference import ReferencePolicy
+    from nav_gym.evaluation.episode import COLLISION_KIND_KEYS
     from nav_gym.sim.collision import CollisionChecker
 
+    commit = head_commit()  # the code that runs, before any of it could change
     env = gym.make(make_env_id(), scenario=args.scenario, robot=args.robot, **env_settings(args.env))
     u = env.unwrapped
     reference = ReferencePolicy.from_env(env)
@@ -93,13 +112,16 @@ def main(args: Args) -> None:
     rows = []
     for seed in validation_seeds(args.episodes):
         obs, _ = env.reset(seed=seed)
-        plan = planner.plan(np.asarray(obs["observation"], dtype=np.float64)[q_slice], u.scene.goal, u.scene.obstacles)
-        if not plan.solved:
-            rows.append({"seed": seed, "planned": False})
-            continue
-        waypoints = end_effector_path(u.kinematic_model, plan.path, args.spacing)
-        waypoints[-1] = obs["desired_goal"]
         goal = np.asarray(obs["desired_goal"], dtype=np.float64)
+        if args.guide:
+            plan = planner.plan(np.asarray(obs["observation"], dtype=np.float64)[q_slice], u.scene.goal, u.scene.obstacles)
+            if not plan.solved:
+                rows.append({"seed": seed, "planned": False})
+                continue
+            waypoints = end_effector_path(u.kinematic_model, plan.path, args.spacing)
+            waypoints[-1] = goal
+        else:
+            waypoints = goal[None, :]
         progress, done = 0, False
         while not done:
             x_e = np.asarray(obs["achieved_goal"], dtype=np.float64)
@@ -114,6 +136,7 @@ def main(args: Args) -> None:
             obs, _, terminated, truncated, info = env.step(action)
             done = terminated or truncated
         rows.append({"seed": seed, "planned": True, "success": bool(info["is_success"]), "collision": bool(info["collision"]),
+                     "collision_kinds": [k for k in COLLISION_KIND_KEYS if info.get(k)],
                      "final_distance": float(np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"])),
                      "waypoints": len(waypoints), "reached": progress})
     env.close()
@@ -122,11 +145,12 @@ def main(args: Args) -> None:
     figures = {
         "env_id": nav_gym.ENV_ID, "scenario": args.scenario, "robot": args.robot, "episodes": len(rows),
         "seeds": [rows[0]["seed"], rows[-1]["seed"]], "spacing": args.spacing, "lookahead": args.lookahead,
-        "bounded": args.bounded, "env": list(args.env), "planned": len(planned),
+        "guide": args.guide, "bounded": args.bounded, "env": list(args.env), "planned": len(planned),
         "success": sum(r["success"] for r in planned), "collision": sum(r["collision"] for r in planned),
         "median_final_distance": round(statistics.median(r["final_distance"] for r in planned), 3) if planned else None,
-        "median_share_of_waypoints_reached": (round(statistics.median(r["reached"] / (r["waypoints"] - 1) for r in planned), 2)
-                                              if planned else None),
+        "median_share_of_waypoints_reached": (round(statistics.median(r["reached"] / max(1, r["waypoints"] - 1) for r in planned),
+                                                    2) if planned and args.guide else None),
+        "command": ["python", "scripts/guidance_probe.py", *sys.argv[1:]], "git_commit": commit,
     }
     print(json.dumps(figures))
     if args.out:

@@ -217,3 +217,6 @@ def test_guidance_probe_runs_and_records(tmp_path):
     (record,) = [json.loads(line) for line in out.read_text().splitlines()]
     assert record["env_id"] == "NavGym/RedundantArmNav-v2" and record["bounded"] and record["seeds"] == [50000, 50000]
     assert record["planned"] == 1 and record["success"] == 1 and record["rows"][0]["seed"] == 50000
+    assert record["command"][:2] == ["python", "scripts/guidance_probe.py"] and len(record["git_commit"]) >= 40
+    result = _run(REPO / "scripts" / "guidance_probe.py", "--scenario", "empty", "--episodes", "1", "--no-guide")
+    assert result.returncode == 0 and '"guide": false' in result.stdout and '"success": 1' in result.stdout, result.stdout
