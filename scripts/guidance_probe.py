@@ -14,7 +14,8 @@ end-effector (searched forward from the last one found, so progress never goes b
 the reference is given the waypoint ``--lookahead`` further on as its goal (``desired_goal``; a carrot, as in
 pure pursuit); the last waypoint is the true goal x*, and success is the environment's own. ``--bounded``
 restricts each sub-goal to what the set-point family can express: x_sub = x* + min(1, d / r) delta with
-|delta| <= delta_max (its defaults, ``SetpointSettings``), the waypoint projected onto that ball.
+|delta| <= delta_max (its defaults, ``SetpointSettings``, or ``--setpoint-radius`` and
+``--setpoint-max-offset``), the waypoint projected onto that ball.
 
 Seeds are the validation seeds (``agents.rl.validation``), never the held-out ones. One line per variant:
 
@@ -55,6 +56,10 @@ class Args:
     """Steer along the oracle's path; ``--no-guide`` runs the reference towards x* alone (the baseline of each variant)."""
     bounded: bool = False
     """Restrict every sub-goal to the set-point family's reach (x* + min(1, d/r) delta, |delta| <= delta_max)."""
+    setpoint_radius: float = 0.3
+    """r (m) of the reach ``--bounded`` applies (the set-point family's default, ``SetpointSettings.radius``)."""
+    setpoint_max_offset: float = 0.2
+    """delta_max (m) of the reach ``--bounded`` applies (the family's default), < r."""
     env: EnvSettings = ()
     """Environment settings KEY=VALUE (as ``nav-gym evaluate --env``)."""
     out: str | None = None
@@ -107,7 +112,7 @@ def main(args: Args) -> None:
     reference = ReferencePolicy.from_env(env)
     checker = CollisionChecker(u.robot, floor=u.config.floor_collision, self_collision=u.config.self_collision)
     planner = OraclePlanner(u.kinematic_model, checker, OracleSettings())
-    setpoint = SetpointSettings()
+    setpoint = SetpointSettings(radius=args.setpoint_radius, max_offset=args.setpoint_max_offset)  # checks r > delta_max
     q_slice = u.observation_layout["q"]
     rows = []
     for seed in validation_seeds(args.episodes):
@@ -145,7 +150,8 @@ def main(args: Args) -> None:
     figures = {
         "env_id": nav_gym.ENV_ID, "scenario": args.scenario, "robot": args.robot, "episodes": len(rows),
         "seeds": [rows[0]["seed"], rows[-1]["seed"]], "spacing": args.spacing, "lookahead": args.lookahead,
-        "guide": args.guide, "bounded": args.bounded, "env": list(args.env), "planned": len(planned),
+        "guide": args.guide, "bounded": args.bounded,
+        "reach": [setpoint.radius, setpoint.max_offset] if args.bounded else None, "env": list(args.env), "planned": len(planned),
         "success": sum(r["success"] for r in planned), "collision": sum(r["collision"] for r in planned),
         "median_final_distance": round(statistics.median(r["final_distance"] for r in planned), 3) if planned else None,
         "median_share_of_waypoints_reached": (round(statistics.median(r["reached"] / max(1, r["waypoints"] - 1) for r in planned),

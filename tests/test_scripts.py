@@ -220,3 +220,5 @@ def test_guidance_probe_runs_and_records(tmp_path):
     assert record["command"][:2] == ["python", "scripts/guidance_probe.py"] and len(record["git_commit"]) >= 40
     result = _run(REPO / "scripts" / "guidance_probe.py", "--scenario", "empty", "--episodes", "1", "--no-guide")
     assert result.returncode == 0 and '"guide": false' in result.stdout and '"success": 1' in result.stdout, result.stdout
+    refused = _run(REPO / "scripts" / "guidance_probe.py", "--bounded", "--setpoint-radius", "0.2", "--setpoint-max-offset", "0.3")
+    assert refused.returncode != 0 and "max_offset must be < radius" in refused.stderr, refused.stderr[-2000:]
