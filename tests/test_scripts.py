@@ -4,6 +4,7 @@ cheapest real mode of each script that has one of a few seconds runs to its end.
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import shutil
 import subprocess
@@ -105,6 +106,11 @@ def test_study_report_reports_the_committed_study_and_refuses_a_folder_without_o
     assert result.returncode == 0, result.stderr[-3000:]
     assert "| sparse | reference |" in result.stdout and "oracle_row:" in result.stdout, result.stdout[-2000:]
     assert (study / "summary.json").is_file() and (study / "table.md").is_file()
+    # every residual record carries its stability check, and the table shows it (sparse default seed 2: 56 % at 3e4)
+    records = json.loads((study / "summary.json").read_text())["records"]
+    assert all(r["stability"] for r in records if r["method"].startswith("residual_"))
+    assert "| sparse | residual_sac | 0 1 2 | 72 | 70 at 40000, 66 at 40000, 56 at 30000 | 16 pp | fails |" in (
+        study / "table.md").read_text()
     result = _run(REPO / "scripts" / "study_report.py", "--out", str(tmp_path / "empty"))
     assert result.returncode != 0 and "holds no study log" in result.stderr, result.stderr[-2000:]
 
@@ -213,7 +219,6 @@ def test_guidance_probe_runs_and_records(tmp_path):
     result = _run(REPO / "scripts" / "guidance_probe.py", "--scenario", "empty", "--episodes", "1", "--bounded",
                   "--out", str(out))
     assert result.returncode == 0, result.stderr[-3000:]
-    import json
     (record,) = [json.loads(line) for line in out.read_text().splitlines()]
     assert record["env_id"] == "NavGym/RedundantArmNav-v2" and record["bounded"] and record["seeds"] == [50000, 50000]
     assert record["planned"] == 1 and record["success"] == 1 and record["rows"][0]["seed"] == 50000

@@ -29,6 +29,10 @@ The bar (:func:`bar_checks`), each check named in ``summary.json`` when it fails
 Sample efficiency: the env steps from which a method's learning curve (mean over seeds) reaches the
 reference's held-out success rate and stays there until the end of the budget ("never within budget"
 otherwise).
+
+Stability (:mod:`agents.study.stability`, a residual method's ``stability``): each seed's lowest validation
+point after the actor's release against its step-0 point, the reference on the same validation episodes;
+it is reported, not one of the bar's checks (the bar is the study issue's; stability is the residual go/no-go's).
 """
 
 from __future__ import annotations
@@ -49,6 +53,7 @@ import pandas as pd
 
 from agents.study.config import METHODS, StudyConfig, env_kwargs, plan, read_json, write_json_atomic
 from agents.study.curves import mean_curve, plot_learning_curves
+from agents.study.stability import method_stability
 from agents.study.stalls import CLOSER, stall_escapes
 from agents.study.tasks import FINAL
 from agents.study.videos import replaced_runs, video_status
@@ -393,7 +398,7 @@ def _table(records: list[dict[str, Any]], command: str, wall: float, compute: fl
     for r in records:
         for name, figures in _models(r):
             lines.append(row(r, name, figures, _vs(figures)))
-    return "\n".join(lines) + "\n" + _stalls_table(records)
+    return "\n".join(lines) + "\n" + _stalls_table(records) + _stability_table(records)
 
 
 def _models(record: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:
@@ -425,6 +430,29 @@ def _stalls_table(records: list[dict[str, Any]]) -> str:
         "| setting | method | reference stalls | pairs | escaped (success) | collided | stalled too | nearer | "
         "reference's final distance (median) | method's final distance (median) |",
         "|---|---|---|---|---|---|---|---|---|---|", *rows]) + "\n"
+
+
+def _stability_table(records: list[dict[str, Any]]) -> str:
+    """Returns the table of each residual method's stability check (agents/study/stability.py), one row a setting."""
+    rows = []
+    for r in records:
+        check = r.get("stability")
+        if not check:
+            continue
+        seeds = check["seeds"]
+        lowest = ", ".join(f"{100 * c['lowest']:.0f} at {c['lowest_at']}" for c in seeds.values())
+        start = sorted({f"{100 * c['reference']:.0f}" for c in seeds.values()})
+        rows.append(f"| {r['setting']} | {r['label']} | {' '.join(map(str, seeds))} | {', '.join(start)} | {lowest} | "
+                    f"{100 * check['worst_drop']:.0f} pp | {'passes' if check['passed'] else 'fails'} |")
+    if not rows:
+        return ""
+    tolerance = next(r["stability"]["tolerance"] for r in records if r.get("stability"))
+    return "\n".join([
+        "", "Stability of the residual methods: each seed's lowest validation success after the actor's release "
+        "(the critic burn-in's end) against its step-0 point, the reference on the same validation episodes; a seed "
+        f"fails more than {100 * tolerance:.0f} pp below it (agents/study/stability.py; rates in %, steps in env steps).", "",
+        "| setting | method | seeds | reference (step 0) | lowest after the release, per seed | worst drop | check |",
+        "|---|---|---|---|---|---|---|", *rows]) + "\n"
 
 
 def _metres(value: float | None) -> str:
@@ -474,6 +502,8 @@ def write_report(out: Path, config: StudyConfig, command: Sequence[str], failure
             if method != BASELINE:
                 record["vs_reference"] = paired(episodes, setting, method)
                 record["reference_stalls"] = stall_escapes(episodes, setting, method)
+            if spec.residual:
+                record["stability"] = method_stability(out, setting, method, config.seeds)
             curve = mean_curve(out, setting, method, config.seeds) if spec.learned else None
             if curve is not None and base is not None:
                 record["steps_to_reach_reference"] = steps_to_reach_reference(*curve, base["success_rate"])
