@@ -56,6 +56,8 @@ def test_a_method_passes_only_when_every_finished_seed_does(tmp_path):
     check = method_stability(tmp_path, "cluttered", "residual_sac", [0, 1, 2])
     assert not check["passed"] and check["worst_drop"] == pytest.approx(0.2) and check["seeds"][2]["release"] == 0
     assert check["tolerance"] == TOLERANCE
+    (tmp_path / "runs" / "cluttered" / "residual_sac" / "seed0" / "config.json").write_text("{}")  # an older run's config
+    assert method_stability(tmp_path, "cluttered", "residual_sac", [0])["seeds"][0]["release"] == 0
     assert method_stability(tmp_path, "shelf", "residual_sac", [0]) is None
 
 

@@ -56,7 +56,8 @@ def method_stability(out: Path, setting: str, method: str, seeds: Sequence[int],
         run = out / "runs" / setting / method / f"seed{seed}"
         if not ((run / "result.json").is_file() and (run / "curve.csv").is_file() and (run / "config.json").is_file()):
             continue
-        release = json.loads((run / "config.json").read_text())["hyperparameters"].get("critic_burn_in_until") or 0
+        # a run without a critic burn-in (or whose config predates it) releases its actor from the start
+        release = json.loads((run / "config.json").read_text()).get("hyperparameters", {}).get("critic_burn_in_until") or 0
         check = run_stability(pd.read_csv(run / "curve.csv"), int(release), tolerance)
         if check is not None:
             per_seed[seed] = check
