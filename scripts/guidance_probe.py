@@ -100,18 +100,15 @@ def main(args: Args) -> None:
     from agents.rl.loading import make_env_id
     from agents.rl.setpoint import SetpointSettings
     from agents.rl.validation import validation_seeds
-    from baselines.oracle.planner import OraclePlanner
-    from baselines.oracle.settings import OracleSettings
+    from baselines.oracle import OraclePolicy
     from baselines.reference import ReferencePolicy
     from nav_gym.evaluation.episode import COLLISION_KIND_KEYS
-    from nav_gym.sim.collision import CollisionChecker
 
     commit = head_commit()  # the code that runs, before any of it could change
     env = gym.make(make_env_id(), scenario=args.scenario, robot=args.robot, **env_settings(args.env))
     u = env.unwrapped
     reference = ReferencePolicy.from_env(env)
-    checker = CollisionChecker(u.robot, floor=u.config.floor_collision, self_collision=u.config.self_collision)
-    planner = OraclePlanner(u.kinematic_model, checker, OracleSettings())
+    oracle = OraclePolicy.from_env(env)  # its planner, under the env's collision rules, with the oracle's settings
     setpoint = SetpointSettings(radius=args.setpoint_radius, max_offset=args.setpoint_max_offset)  # checks r > delta_max
     q_slice = u.observation_layout["q"]
     rows = []
@@ -119,7 +116,7 @@ def main(args: Args) -> None:
         obs, _ = env.reset(seed=seed)
         goal = np.asarray(obs["desired_goal"], dtype=np.float64)
         if args.guide:
-            plan = planner.plan(np.asarray(obs["observation"], dtype=np.float64)[q_slice], u.scene.goal, u.scene.obstacles)
+            plan = oracle.planner.plan(np.asarray(obs["observation"], dtype=np.float64)[q_slice], u.scene.goal, u.scene.obstacles)
             if not plan.solved:
                 rows.append({"seed": seed, "planned": False})
                 continue
@@ -145,7 +142,7 @@ def main(args: Args) -> None:
                      "final_distance": float(np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"])),
                      "waypoints": len(waypoints), "reached": progress})
     env.close()
-    checker.close()
+    oracle.close()
     planned = [r for r in rows if r["planned"]]
     figures = {
         "env_id": nav_gym.ENV_ID, "scenario": args.scenario, "robot": args.robot, "episodes": len(rows),
