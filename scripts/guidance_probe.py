@@ -39,6 +39,7 @@ import numpy as np
 import tyro
 
 from nav_gym.cli.settings import EnvSettings, env_settings
+from nav_gym.validation import integer, number
 
 
 @dataclasses.dataclass
@@ -64,6 +65,12 @@ class Args:
     """Environment settings KEY=VALUE (as ``nav-gym evaluate --env``)."""
     out: str | None = None
     """Append one JSON line with the variant's figures to this file."""
+
+    def __post_init__(self) -> None:
+        integer("--episodes", self.episodes, at_least=1)
+        number("--spacing (m)", self.spacing, above=0)
+        integer("--lookahead (waypoints)", self.lookahead, at_least=0)
+        integer("--window (waypoints)", self.window, at_least=1)
 
 
 def head_commit() -> str:
@@ -108,7 +115,8 @@ def main(args: Args) -> None:
     env = gym.make(make_env_id(), scenario=args.scenario, robot=args.robot, **env_settings(args.env))
     u = env.unwrapped
     reference = ReferencePolicy.from_env(env)
-    oracle = OraclePolicy.from_env(env)  # its planner, under the env's collision rules, with the oracle's settings
+    # the oracle's planner, under the env's collision rules, with the oracle's settings (OMPL only when guiding)
+    oracle = OraclePolicy.from_env(env) if args.guide else None
     setpoint = SetpointSettings(radius=args.setpoint_radius, max_offset=args.setpoint_max_offset)  # checks r > delta_max
     q_slice = u.observation_layout["q"]
     rows = []
@@ -142,7 +150,8 @@ def main(args: Args) -> None:
                      "final_distance": float(np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"])),
                      "waypoints": len(waypoints), "reached": progress})
     env.close()
-    oracle.close()
+    if oracle is not None:
+        oracle.close()
     planned = [r for r in rows if r["planned"]]
     figures = {
         "env_id": nav_gym.ENV_ID, "scenario": args.scenario, "robot": args.robot, "episodes": len(rows),

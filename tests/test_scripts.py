@@ -227,3 +227,5 @@ def test_guidance_probe_runs_and_records(tmp_path):
     assert result.returncode == 0 and '"guide": false' in result.stdout and '"success": 1' in result.stdout, result.stdout
     refused = _run(REPO / "scripts" / "guidance_probe.py", "--bounded", "--setpoint-radius", "0.2", "--setpoint-max-offset", "0.3")
     assert refused.returncode != 0 and "max_offset must be < radius" in refused.stderr, refused.stderr[-2000:]
+    refused = _run(REPO / "scripts" / "guidance_probe.py", "--spacing", "0")
+    assert refused.returncode != 0 and "--spacing (m)" in refused.stderr, refused.stderr[-2000:]
