@@ -65,6 +65,7 @@ MOVED: dict[str, str] = {
     "agents.hyperparameters": "agents.rl.hyperparameters",
     "agents.run_dir": "agents.rl.run_files",
     "agents.loading": "agents.rl.loading",
+    "agents.rl.reference_share": "agents.rl.batch_shares",
     "agents.sb3": "agents.training.sb3",
     "agents.train_args": "agents.training.settings",
     "agents.checkpoints": "agents.training.checkpoints",

@@ -61,6 +61,9 @@ CONFIGS: dict[str, list[str]] = {
     # oracle demonstrations: 50 guided episodes in the replay buffer before learning (privileged in training only)
     "setpoint_demos": ["--residual-family", "setpoint", "--oracle-demonstrations", "50"],
     "setpoint_range_demos": ["--residual-family", "setpoint_range", "--oracle-demonstrations", "50"],
+    # ... with half of every batch drawn from them (a fixed share, where a plain buffer's share shrinks)
+    "setpoint_demos_share05": ["--residual-family", "setpoint", "--oracle-demonstrations", "50",
+                               "--demonstration-batch-share", "0.5"],
     # progressive exploration over 3e4 env steps after the warm-up (Policy Decorator)
     "progressive_3e4": ["--progressive-exploration-steps", "30000"],
     # a quarter of every batch from the reference's own transitions

@@ -17,6 +17,7 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
 
 import nav_gym  # noqa: F401  (registers the env ids)
+from agents.rl.batch_shares import BatchShareBuffer
 from agents.rl.demonstrations import (DEMONSTRATION_GUIDANCE, DEMONSTRATION_SEED, Demonstrations,
                                       add_to_replay_buffer, collect_demonstrations, setpoint_action)
 from agents.rl.loading import make_env_id
@@ -73,6 +74,15 @@ def test_demonstrations_enter_the_buffer_in_order_with_their_ends_and_time_limit
     two = ReplayBuffer(20, space, spaces.Box(-1.0, 1.0, (3,), np.float32), n_envs=2)
     with pytest.raises(ValueError, match="one training env, got n_envs=2"):
         add_to_replay_buffer(two, demos)
+    small = ReplayBuffer(7, space, spaces.Box(-1.0, 1.0, (3,), np.float32), n_envs=1)
+    add_to_replay_buffer(small, demos)
+    with pytest.raises(ValueError, match="holds 2 more rows, fewer than the 5 demonstration transitions"):
+        add_to_replay_buffer(small, demos)  # they would overwrite the first ones
+    shares = BatchShareBuffer(20, space, spaces.Box(-1.0, 1.0, (3,), np.float32), n_steps=1, demonstration_share=0.5)
+    shares.add(demos.observations[:1], demos.next_observations[:1], np.zeros((1, 3), np.float32), np.zeros(1),
+               np.array([True]), [{}])
+    add_to_replay_buffer(shares, demos)  # after one row of the run's own: rows 1-5 are marked, no other
+    np.testing.assert_array_equal(np.flatnonzero(shares.demonstration), np.arange(1, 6))
 
 
 @needs_ompl
@@ -121,7 +131,8 @@ def test_collected_demonstrations_replay_to_the_same_rewards_through_the_learner
 def test_a_run_with_oracle_demonstrations_starts_from_them(tmp_path):
     run = tmp_path / "run"
     result = subprocess.run([sys.executable, str(REPO / "train.py"), "--residual-family", "setpoint", "--scenario",
-                             "sparse", "--oracle-demonstrations", "2", "--total-timesteps", "300", "--eval-freq", "0",
+                             "sparse", "--oracle-demonstrations", "2", "--demonstration-batch-share", "0.5",
+                             "--total-timesteps", "300", "--eval-freq", "0",
                              "--select-episodes", "0", "--out-dir", str(run), "--no-progress-bar", "--no-tensorboard",
                              "--verbose", "0", "--checkpoint-freq", "0"], capture_output=True, text=True, cwd=REPO,
                             timeout=600)
@@ -133,6 +144,8 @@ def test_a_run_with_oracle_demonstrations_starts_from_them(tmp_path):
     # the demonstrations, then the run's own 60 decisions, in a buffer sized for both: it has just filled (none was
     # overwritten), where a buffer of the run's 60 alone would have overwritten them
     assert buffer.buffer_size == record["transitions"] + 300 // 5 and buffer.full and buffer.pos == 0
+    assert isinstance(buffer, BatchShareBuffer) and buffer.demonstration_share == 0.5  # half of every batch from them
+    np.testing.assert_array_equal(np.flatnonzero(buffer.demonstration), np.arange(record["transitions"]))
     assert f"{record['transitions']} transitions in the replay buffer" in result.stdout
 
 
@@ -142,14 +155,20 @@ def test_a_run_with_oracle_demonstrations_starts_from_them(tmp_path):
     (["--residual-family", "setpoint", "--oracle-demonstrations", "1001"], "--oracle-demonstrations must be"),
     (["--residual-family", "setpoint", "--oracle-demonstrations", "5", "--seed", "45000"], "--seed must be < 45000"),
     (["--no-residual", "--oracle-demonstrations", "5"], "apply to residual runs only"),
+    (["--residual-family", "setpoint", "--demonstration-batch-share", "0.5"], "needs --oracle-demonstrations > 0"),
+    (["--residual-family", "setpoint", "--oracle-demonstrations", "5", "--demonstration-batch-share", "1.5"],
+     "demonstration_batch_share must be"),
+    (["--no-residual", "--demonstration-batch-share", "0.5"], "apply to residual runs only"),
 ])
 def test_oracle_demonstration_options_are_checked_at_the_command_line(argv, message):
-    from agents.training.run import _validate
+    from agents.training.run import _hyperparameters, _validate
     from agents.training.settings import parse_argv
     from nav_gym.cli.settings import CommandError
 
-    with pytest.raises(CommandError, match=message):
-        _validate(parse_argv(argv))
+    args = parse_argv(argv)
+    with pytest.raises(CommandError, match=message):  # both run before anything is built
+        _validate(args)
+        _hyperparameters(args)
 
 
 def test_the_demonstration_method_is_its_own_study_method_with_its_option():

@@ -258,10 +258,10 @@ def test_progressive_exploration_switches_the_explored_residual_on_with_a_rising
 def test_a_reference_batch_share_draws_that_share_of_every_batch_from_zero_residual_transitions():
     from stable_baselines3.common.buffers import NStepReplayBuffer
 
-    from agents.rl.reference_share import ReferenceShareBuffer
+    from agents.rl.batch_shares import BatchShareBuffer
 
     observations, actions = spaces.Box(-1.0, 1.0, (2,), np.float32), spaces.Box(-1.0, 1.0, (3,), np.float32)
-    buffers = {share: ReferenceShareBuffer(200, observations, actions, reference_share=share, n_steps=3, gamma=0.9)
+    buffers = {share: BatchShareBuffer(200, observations, actions, reference_share=share, n_steps=3, gamma=0.9)
                for share in (0.0, 0.5)}
     plain = NStepReplayBuffer(200, observations, actions, n_steps=3, gamma=0.9)
     for t in range(200):  # 20 reference-only rows (residual 0) among 200, episodes of 10
@@ -289,12 +289,50 @@ def test_a_reference_batch_share_draws_that_share_of_every_batch_from_zero_resid
     venv = _venv()
     try:
         model = make_model("sac", venv, _tiny(reference_batch_share=0.25), residual=True, seed=0)
-        assert isinstance(model.replay_buffer, ReferenceShareBuffer) and model.replay_buffer.reference_share == 0.25
+        assert isinstance(model.replay_buffer, BatchShareBuffer) and model.replay_buffer.reference_share == 0.25
         assert model.replay_buffer.n_steps == _tiny().n_step_return  # the run's n-step returns, made by the buffer
         model.learn(80)  # trains through its batches
         assert model.replay_buffer.reference_only[:80].any() and not model.replay_buffer.reference_only[:80].all()
     finally:
         venv.close()
+
+
+def test_a_demonstration_batch_share_draws_that_share_from_the_marked_rows_beside_the_reference_share():
+    from agents.rl.batch_shares import BatchShareBuffer
+
+    observations, actions = spaces.Box(-1.0, 1.0, (1,), np.float32), spaces.Box(-1.0, 1.0, (3,), np.float32)
+
+    def filled(**shares):
+        buffer = BatchShareBuffer(200, observations, actions, n_steps=1, gamma=0.9, **shares)
+        for t in range(200):  # rows 0-19 will be demonstrations; every 10th row is the reference's own (residual 0)
+            action = np.zeros((1, 3), np.float32) if t % 10 == 5 else np.full((1, 3), 0.3, np.float32)
+            buffer.add(np.full((1, 1), t, np.float32), np.full((1, 1), t + 1, np.float32), action,
+                       np.array([0.0]), np.array([t % 10 == 9]), [{}])
+        return buffer
+
+    def rows_of(batch):
+        return batch.observations.numpy()[:, 0].astype(int)
+
+    unmarked = filled(demonstration_share=0.5)
+    np.random.seed(0)
+    assert np.mean(rows_of(unmarked.sample(256)) < 20) < 0.2  # nothing marked yet: uniform (~10 % are rows 0-19)
+    both = filled(demonstration_share=0.5, reference_share=0.25)
+    both.mark_demonstrations(0, 20)
+    np.random.seed(0)
+    rows = rows_of(both.sample(256))
+    assert np.sum(rows < 20) >= 128  # 128 drawn from the demonstrations, and the uniform quarter some more
+    assert np.sum(rows % 10 == 5) >= 64  # 64 from the reference's rows
+    assert set(rows[-128:]) <= set(range(20))  # the demonstration part is the batch's last 128 rows
+    with pytest.raises(ValueError, match=r"reference_share \+ demonstration_share must be <= 1"):
+        BatchShareBuffer(10, observations, actions, reference_share=0.6, demonstration_share=0.5)
+    with pytest.raises(ValueError, match="demonstration_share must be"):
+        BatchShareBuffer(10, observations, actions, demonstration_share=1.5)
+    with pytest.raises(ValueError, match=r"0 <= start <= stop <= buffer_size=200, got 190 and 210"):
+        both.mark_demonstrations(190, 210)
+    with pytest.raises(ValueError, match=r"reference_batch_share \+ demonstration_batch_share must be <= 1"):
+        SACHyperparameters(reference_batch_share=0.5, demonstration_batch_share=0.75)
+    with pytest.raises(ValueError, match="demonstration_batch_share needs the flat observation"):
+        SACHyperparameters(demonstration_batch_share=0.5, observation="goal_dict", n_step_return=1)
 
 
 # ---------------------------------------------------------------------------------------------- periodic evaluation

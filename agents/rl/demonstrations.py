@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.rl.batch_shares import BatchShareBuffer
 from agents.rl.observation import FlatObservation
 from baselines.oracle.guidance import GuidanceSettings
 from agents.rl.setpoint import SETPOINT_DIM, SetpointResidualWrapper, SetpointSettings
@@ -128,12 +129,20 @@ def collect_demonstrations(env: SetpointResidualWrapper, guidance: Any, episodes
 
 def add_to_replay_buffer(replay_buffer: Any, demonstrations: Demonstrations) -> None:
     """Adds the transitions to an SB3 replay buffer of one env, in order: an episode's end is a ``done``, a time-limit
-    end is marked ``TimeLimit.truncated`` (so that SB3 bootstraps it, as it does its own)."""
+    end is marked ``TimeLimit.truncated`` (so that SB3 bootstraps it, as it does its own). A
+    :class:`agents.rl.batch_shares.BatchShareBuffer` marks them as demonstrations (its demonstration share draws from
+    them); the buffer must have room for them all (a run sizes it so)."""
     if replay_buffer.n_envs != 1:
         raise ValueError(f"demonstrations go into the buffer of one training env, got n_envs={replay_buffer.n_envs}")
     d = demonstrations
+    start = replay_buffer.pos
+    if start + len(d) > replay_buffer.buffer_size:
+        raise ValueError(f"the replay buffer holds {replay_buffer.buffer_size - start} more rows, fewer than the "
+                         f"{len(d)} demonstration transitions")
     for t in range(len(d)):
         done = bool(d.terminated[t] or d.truncated[t])
         infos: list[Mapping[str, Any]] = [{"TimeLimit.truncated": bool(d.truncated[t] and not d.terminated[t])}]
         replay_buffer.add(d.observations[t:t + 1], d.next_observations[t:t + 1], d.actions[t:t + 1],
                           d.rewards[t:t + 1], np.array([done]), infos)
+    if isinstance(replay_buffer, BatchShareBuffer):
+        replay_buffer.mark_demonstrations(start, start + len(d))

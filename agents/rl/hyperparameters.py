@@ -76,7 +76,10 @@ class _OffPolicyHyperparameters:
     """Env steps until which only the critics learn (>= learning_starts; = learning_starts: no burn-in)."""
     reference_batch_share: float = 0.0
     """Residual runs: this share of every batch is drawn from the reference's own transitions (a stored residual of
-    exactly 0; agents.rl.reference_share); 0: SB3's uniform batches. Flat observation, one training env."""
+    exactly 0; agents.rl.batch_shares); 0: SB3's uniform batches. Flat observation, one training env."""
+    demonstration_batch_share: float = 0.0
+    """Residual runs with oracle demonstrations: this share of every batch is drawn from the demonstrations' transitions
+    (agents.rl.batch_shares); 0: they are drawn as uniformly as every other row. Flat observation, one training env."""
     progressive_exploration_steps: int = 0
     """Residual runs: for this many env steps after ``learning_starts`` the residual the learner explores with is on
     with probability (t - learning_starts) / H at each step and exactly 0 otherwise (the reference's action; Policy
@@ -276,9 +279,13 @@ def _common_off_policy_checks(hp: Any) -> None:
     fraction("actor_learning_rate_factor", hp.actor_learning_rate_factor)
     fraction("warmup_noise_std", hp.warmup_noise_std, open_at_zero=False)  # residual units
     number("actor_l2_weight", hp.actor_l2_weight, at_least=0, at_most=100)
-    fraction("reference_batch_share", hp.reference_batch_share, open_at_zero=False)
-    if hp.reference_batch_share and (hp.her or hp.observation != "flat"):
-        raise ValueError("reference_batch_share needs the flat observation without HER (its buffer is SB3's n-step one)")
+    for name in ("reference_batch_share", "demonstration_batch_share"):
+        fraction(name, getattr(hp, name), open_at_zero=False)
+        if getattr(hp, name) and (hp.her or hp.observation != "flat"):
+            raise ValueError(f"{name} needs the flat observation without HER (its buffer is SB3's n-step one)")
+    if hp.reference_batch_share + hp.demonstration_batch_share > 1:
+        raise ValueError(f"reference_batch_share + demonstration_batch_share must be <= 1, got "
+                         f"{hp.reference_batch_share} + {hp.demonstration_batch_share}")
     if hp.release_critic_corr is not None:
         number("release_critic_corr", hp.release_critic_corr, at_least=-1, at_most=1)
     for name in ("actor_q_normalised", "critic_layer_norm"):

@@ -94,7 +94,7 @@ def _hyperparameters(args: TrainSettings) -> Any:
     for name in ("learning_rate", "gamma", "batch_size", "net_arch", "learning_starts", "buffer_size",
                  "n_steps", "n_epochs", "her", "observation", "n_step_return", "critic_burn_in_until",
                  "release_critic_corr", "progressive_exploration_steps", "reference_batch_share",
-                 "actor_learning_rate_factor", "actor_l2_weight", "actor_q_normalised", "critic_layer_norm",
+                 "demonstration_batch_share", "actor_learning_rate_factor", "actor_l2_weight", "actor_q_normalised", "critic_layer_norm",
                  "warmup_noise_std", "log_std_init"):
         value = getattr(args, name)
         if value is None:
@@ -156,6 +156,10 @@ def _validate(args: TrainSettings) -> None:
                                "would not match the stored gate or the summed rewards)")
         if args.oracle_demonstrations:
             _demonstration_options(args)
+        elif args.demonstration_batch_share:
+            raise CommandError(f"--demonstration-batch-share draws from the oracle's demonstrations: it needs "
+                               f"--oracle-demonstrations > 0, got --demonstration-batch-share "
+                               f"{args.demonstration_batch_share} without them")
         if args.reference_batch_share and args.n_envs != 1:
             raise CommandError(f"--reference-batch-share draws from the buffer of one training env: it needs --n-envs 1, "
                                f"got {args.n_envs}")
@@ -164,11 +168,12 @@ def _validate(args: TrainSettings) -> None:
                                "and the flat observation (not --observation goal_dict or --her)")
     elif args.actor_l2_weight or args.actor_q_normalised or args.stall_gate or args.residual_family != "velocity" \
             or args.release_critic_corr is not None or args.oracle_demonstrations or args.progressive_exploration_steps \
-            or args.reference_batch_share \
+            or args.reference_batch_share or args.demonstration_batch_share \
             or any(getattr(args, option) is not None for option in SETPOINT_OPTIONS):
         raise CommandError("--actor-l2-weight, --actor-q-normalised, --stall-gate, --residual-family, "
                            "--release-critic-corr, --progressive-exploration-steps, --reference-batch-share, "
-                           "--oracle-demonstrations and the --setpoint-* options apply to residual runs only")
+                           "--oracle-demonstrations, --demonstration-batch-share and the --setpoint-* options apply to "
+                           "residual runs only")
 
 
 def _demonstration_options(args: TrainSettings) -> None:

@@ -31,7 +31,7 @@ from agents.rl.loading import make_env_id
 from agents.rl.observation import FlatObservation
 from agents.rl.relabelling import ReferenceRelabellingHerBuffer
 from agents.rl.residual import REFERENCE_KEY
-from agents.rl.reference_share import ReferenceShareBuffer
+from agents.rl.batch_shares import BatchShareBuffer
 from agents.rl.residual_family import wrap_residual
 from agents.training.periodic_evaluation import PeriodicEvaluation
 from agents.training.signals import ignore_stop_signals
@@ -92,10 +92,11 @@ def make_model(algorithm: str, env: VecEnv, hyperparameters: Hyperparameters | N
                               replay_buffer_kwargs=dict(n_sampled_goal=hp.her_n_sampled_goal,
                                                         goal_selection_strategy=hp.her_goal_selection_strategy,
                                                         copy_info_dict=True))
-        if hp.reference_batch_share:  # the buffer makes the n-step returns itself (SB3 takes n_steps=1 with it)
-            off_policy.update(n_steps=1, replay_buffer_class=ReferenceShareBuffer,
+        if hp.reference_batch_share or hp.demonstration_batch_share:  # the buffer makes the n-step returns itself
+            off_policy.update(n_steps=1, replay_buffer_class=BatchShareBuffer,  # (SB3 takes n_steps=1 with it)
                               replay_buffer_kwargs=dict(n_steps=hp.n_step_return, gamma=hp.gamma,
-                                                        reference_share=hp.reference_batch_share))
+                                                        reference_share=hp.reference_batch_share,
+                                                        demonstration_share=hp.demonstration_batch_share))
         policy = policy_class(algorithm, flat, hp.critic_layer_norm)
         model = cls(policy, **hp.algorithm_kwargs(env.action_space.shape[0]), **off_policy, **common)
         hp.initialise(model)

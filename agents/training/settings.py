@@ -130,7 +130,11 @@ class TrainSettings:
     """SAC/TD3: override the env step until which only the critic learns (actor and entropy coefficient frozen)."""
     reference_batch_share: float | None = None
     """SAC/TD3 residual runs: draw this share of every batch from the reference's own transitions (stored residual 0;
-    agents.rl.reference_share; one training env, flat observation; default 0: uniform batches)."""
+    agents.rl.batch_shares; one training env, flat observation; default 0: uniform batches)."""
+    demonstration_batch_share: float | None = None
+    """SAC/TD3 residual runs with --oracle-demonstrations: draw this share of every batch from the demonstrations'
+    transitions (agents.rl.batch_shares; default 0: as uniformly as every other row, a share that shrinks as the run's
+    own steps are stored)."""
     progressive_exploration_steps: int | None = None
     """SAC/TD3 residual runs: over this many env steps after --learning-starts the explored residual is on with a
     probability rising linearly from 0 to 1 at each step, else 0 (progressive exploration; default 0: always on)."""
@@ -192,13 +196,13 @@ RUN_FIELDS = ("algo", "residual", "residual_scale", "goal_gate_radius", "residua
               "log_std_init", "scenario", "robot", "max_episode_steps",
               "env",
               "n_envs", "normalize", "her", "observation", "n_step_return", "critic_burn_in_until",
-              "release_critic_corr", "progressive_exploration_steps", "reference_batch_share",
+              "release_critic_corr", "progressive_exploration_steps", "reference_batch_share", "demonstration_batch_share",
               "actor_learning_rate_factor", "actor_l2_weight", "actor_q_normalised", "critic_layer_norm",
               "oracle_demonstrations", "learning_rate", "gamma", "batch_size", "net_arch", "learning_starts", "buffer_size", "n_steps", "n_epochs")
 """Fields that define a run: on --resume they must equal the saved run's (or be left at their defaults)."""
 
 OFF_POLICY_ONLY = ("learning_starts", "buffer_size", "her", "observation", "n_step_return", "critic_burn_in_until",
-                   "release_critic_corr", "progressive_exploration_steps", "reference_batch_share",
+                   "release_critic_corr", "progressive_exploration_steps", "reference_batch_share", "demonstration_batch_share",
                    "actor_learning_rate_factor", "actor_l2_weight", "actor_q_normalised",
                    "critic_layer_norm", "warmup_noise_std")
 PPO_ONLY = ("n_steps", "n_epochs")
