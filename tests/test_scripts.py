@@ -113,6 +113,20 @@ def test_study_report_reports_the_committed_study_and_refuses_a_folder_without_o
         study / "table.md").read_text()
     result = _run(REPO / "scripts" / "study_report.py", "--out", str(tmp_path / "empty"))
     assert result.returncode != 0 and "holds no study log" in result.stderr, result.stderr[-2000:]
+    # a folder stopped before its first report: the study is the one its recorded command names, not the default
+    for name in ("summary.json", "table.md"):
+        (study / name).unlink()
+    log = study / "log.jsonl"
+    log.write_text(log.read_text() + json.dumps({"event": "start", "command": [
+        "nav-gym", "compare", "--settings", "cluttered", "--methods", "reference", "oracle", "residual_sac",
+        "--no-video", "--cpus", "1"]}) + "\n")
+    result = _run(REPO / "scripts" / "study_report.py", "--out", str(study), "--quiet")
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = json.loads((study / "summary.json").read_text())
+    assert summary["study"]["settings"] == ["cluttered"] and summary["missing_tasks"] == []
+    assert summary["videos"] == {} and summary["missing_videos"] == []  # --no-video: the folder's videos are not its
+    assert {(r["setting"], r["method"]) for r in summary["records"]} == {
+        ("cluttered", "reference"), ("cluttered", "oracle"), ("cluttered", "residual_sac")}
 
 
 def test_tune_inner_loop_runs():

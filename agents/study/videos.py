@@ -195,7 +195,10 @@ def video_jobs(out: Path, config: StudyConfig) -> list[tuple[str, tuple]]:
 
 
 def video_status(out: Path, config: StudyConfig) -> tuple[dict[str, dict[str, Any]], list[str]]:
-    """Returns (the rendered videos the study wants: file, episode, outcome, steps; the names of those missing)."""
+    """Returns (the rendered videos the study wants: file, episode, outcome, steps; the names of those missing); a
+    study run with ``--no-video`` wants none."""
+    if not config.video:
+        return {}, []
     index = _read_index(out)
     rendered, missing = {}, []
     for name, spec, _ in _wanted(out, config):
