@@ -124,7 +124,7 @@ def test_reference_controller_page_carries_the_committed_tables():
 
 def test_the_study_answer_quotes_the_study_summary():
     answer = _section(README, "### Does residual RL improve the reference?")
-    cited = re.findall(r"\((results/comparison[\w]*)/table\.md\)", answer)
+    cited = re.findall(r"\((results/\w+)/table\.md\)", answer)  # every study folder the answer links
     assert cited, "the study's answer links the table it quotes"
     rates = set()
     for folder in cited:
@@ -132,6 +132,7 @@ def test_the_study_answer_quotes_the_study_summary():
         for record in summary["records"]:  # a residual's shipped model, and its final model beside it
             for figures in (record, record.get("final") or {}):
                 rates |= {f"{100 * figures[key]:.1f}" for key in ("success_rate", "collision_rate") if key in figures}
+                rates |= {f"{100 * bound:.1f}" for key in ("success_ci95", "collision_ci95") for bound in figures.get(key, ())}
         # The figures' commit is the one the tasks ran at (the report may be written later, by newer code); a
         # report from before summary.json listed them (results/comparison_v1) names its own commit.
         commits = summary.get("commits") or [summary["git_commit"]]
