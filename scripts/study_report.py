@@ -4,8 +4,9 @@
 a study stopped mid-way (by SIGINT or SIGTERM, or a machine that shuts down) leaves finished tasks without a
 report. This script writes the same report (``agents.study.report.write_report``) from what the folder
 holds: the command is the one its last ``start`` event in ``log.jsonl`` recorded, the study is the one the
-folder's report records (``agents.study.config.study_of``) or, before its first report, the one that command names, and the report names the tasks that are missing (its
-``one_commit`` check fails until every task is done). It runs no task and starts no Ray.
+folder's report records (``agents.study.config.study_of``) or, before its first report, the one that command
+names, and the report names the tasks that are missing (its ``one_commit`` check fails until every task is
+done). It runs no task and starts no Ray.
 
     python scripts/study_report.py                          # results/comparison
     python scripts/study_report.py --out results/comparison --quiet

@@ -94,7 +94,8 @@ def _hyperparameters(args: TrainSettings) -> Any:
     for name in ("learning_rate", "gamma", "batch_size", "net_arch", "learning_starts", "buffer_size",
                  "n_steps", "n_epochs", "her", "observation", "n_step_return", "critic_burn_in_until",
                  "release_critic_corr", "progressive_exploration_steps", "reference_batch_share",
-                 "demonstration_batch_share", "actor_learning_rate_factor", "actor_l2_weight", "actor_q_normalised", "critic_layer_norm",
+                 "demonstration_batch_share", "actor_learning_rate_factor", "actor_l2_weight", "actor_q_normalised",
+                 "critic_layer_norm",
                  "warmup_noise_std", "log_std_init"):
         value = getattr(args, name)
         if value is None:
